@@ -1,0 +1,173 @@
+"""The `stow` command. Subcommands only parse arguments and call the library."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+SIZE_HELP = "frame size WIDTHxHEIGHT, e.g. 320x240"
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 320x240, not {text!r}") from None
+    return w, h
+
+
+def _shard(text: str) -> tuple[int, int]:
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"shard must look like 0/4, not {text!r}") from None
+    return i, n
+
+
+def _add_generate(sub) -> None:
+    p = sub.add_parser("generate", help="make a synthetic dataset (MuJoCo physics and rendering)")
+    p.add_argument("--scene", choices=["tabletop", "shelf"], required=True)
+    p.add_argument("--split", choices=["train", "test"], default="train", help="object pool to draw from")
+    p.add_argument("--sequences", type=int, default=10)
+    p.add_argument("--frames", type=int, help="frames per sequence (default: 15 tabletop, 5 shelf)")
+    p.add_argument("--size", type=_size, default=(320, 240), help=SIZE_HELP)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--shard", type=_shard, default=(0, 1), help="make only slice i of N (i/N), e.g. on a cluster")
+    p.add_argument("--assets", default="procedural",
+                   help="comma-separated object sources: procedural (default), scanned, hope (non-commercial licence)")
+    p.add_argument("--no-removals", action="store_true", help="never pick objects out between frames")
+    p.add_argument("--no-occluder", action="store_true", help="never show the arm/hand occluder")
+    p.add_argument("--no-depth-noise", action="store_true", help="write exact rendered depth")
+    for name, help_text in [("move", "each object moved"), ("flip", "each object flipped"),
+                            ("insert", "shelf: a new object stowed"), ("remove", "an object picked out"),
+                            ("occlude", "the occluder in view")]:
+        p.add_argument(f"--p-{name}", type=float, help=f"per-frame probability: {help_text}")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _generate_config(args):
+    from stow.sim.generate import GenerateConfig
+    from stow.sim.protocols import EventRates
+
+    defaults = EventRates()
+    rates = EventRates(**{
+        name: getattr(args, f"p_{name}") if getattr(args, f"p_{name}") is not None else getattr(defaults, name)
+        for name in ("move", "flip", "insert", "remove", "occlude")
+    })
+    if args.no_removals:
+        rates.remove = 0.0
+    if args.no_occluder:
+        rates.occlude = 0.0
+    frames = args.frames or (15 if args.scene == "tabletop" else 5)
+    return GenerateConfig(
+        scene=args.scene, split=args.split, sequences=args.sequences, frames=frames,
+        width=args.size[0], height=args.size[1], seed=args.seed,
+        sources=tuple(s.strip() for s in args.assets.split(",") if s.strip()),
+        rates=rates, depth_noise=not args.no_depth_noise,
+    )
+
+
+def cmd_generate(args) -> int:
+    from stow.sim.generate import generate
+
+    path = generate(_generate_config(args), args.out, workers=args.workers, shard=args.shard, progress=not args.quiet)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from stow.data.check import check_dataset
+
+    summary = check_dataset(args.dir, args.annotations, read_images=not args.no_images, progress=not args.quiet)
+    print(f"{args.dir}: valid")
+    for line in summary.lines():
+        print("  " + line)
+    return 0
+
+
+def cmd_show(args) -> int:
+    from stow.data import ytvis
+    from stow.viz import contact_sheet, save_png
+
+    annotations = args.annotations or args.dir / "annotations.json"
+    sheet = contact_sheet(args.dir, ytvis.load(annotations), args.video, columns=args.columns, with_rgb=not args.masks_only)
+    print(f"wrote {save_png(args.out, sheet)}")
+    return 0
+
+
+def cmd_merge(args) -> int:
+    from stow.sim.generate import merge
+
+    print(f"wrote {merge(args.out, args.parts)}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """Until the model exists: make a small dataset of each scene, check it and draw it."""
+    from stow.data import ytvis
+    from stow.data.check import check_dataset
+    from stow.sim.generate import GenerateConfig, generate
+    from stow.viz import contact_sheet, save_png
+
+    for scene, frames in (("tabletop", 15), ("shelf", 5)):
+        out = args.out / scene
+        cfg = GenerateConfig(scene=scene, split="test", sequences=2, frames=frames, seed=args.seed)
+        generate(cfg, out)
+        summary = check_dataset(out, progress=False)
+        sheet = save_png(args.out / f"{scene}.png", contact_sheet(out, ytvis.load(out / "annotations.json"), 0))
+        print(f"{scene}: {out} ({summary.videos} videos, {summary.frames} frames, "
+              f"{summary.objects} objects, {100 * summary.hidden_rate:.0f}% hidden) -> {sheet}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="stow", description="Segment and track unseen objects across discrete frames.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    demo = sub.add_parser("demo", help="generate, check and draw a small dataset of each scene")
+    demo.add_argument("--out", type=Path, default=Path("stow-demo"))
+    demo.add_argument("--seed", type=int, default=0)
+    demo.set_defaults(func=cmd_demo)
+
+    _add_generate(sub)
+    sub.choices["generate"].set_defaults(func=cmd_generate)
+
+    data = sub.add_parser("data", help="check, draw or merge datasets").add_subparsers(dest="data_command", required=True)
+    check = data.add_parser("check", help="validate a YouTube-VIS dataset folder and summarise it")
+    check.add_argument("dir", type=Path)
+    check.add_argument("--annotations", type=Path, help="annotations file (default: DIR/annotations.json)")
+    check.add_argument("--no-images", action="store_true", help="skip reading every frame")
+    check.add_argument("--quiet", action="store_true")
+    check.set_defaults(func=cmd_check)
+    show = data.add_parser("show", help="draw a contact sheet of one video with numbered masks")
+    show.add_argument("dir", type=Path)
+    show.add_argument("--video", type=int, default=0, help="index of the video in the file (0 = first)")
+    show.add_argument("--out", type=Path, required=True)
+    show.add_argument("--annotations", type=Path)
+    show.add_argument("--columns", type=int, default=5)
+    show.add_argument("--masks-only", action="store_true", help="only the annotated frames, not the plain ones")
+    show.set_defaults(func=cmd_show)
+    merge = data.add_parser("merge", help="join the shard folders of one dataset")
+    merge.add_argument("parts", type=Path, nargs="+")
+    merge.add_argument("--out", type=Path, required=True)
+    merge.set_defaults(func=cmd_merge)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("stow: interrupted; finished work is kept, rerun the same command to continue", file=sys.stderr)
+        return 130
+    except (ValueError, FileNotFoundError, RuntimeError) as e:
+        print(f"stow: error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

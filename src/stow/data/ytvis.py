@@ -1,0 +1,71 @@
+"""YouTube-VIS annotation files: masks as compressed RLE, atomic writes, one file per dataset.
+
+Schema (the one MinVIS, VITA, Mask2Former-video and STOW read), with stow's extra keys per video:
+  videos:      id, width, height, length, file_names (relative to the dataset folder), and
+               stow metadata (scene, split, camera, frames: events/poses/visibility, objects)
+  annotations: id, video_id, category_id (1), iscrowd, height, width, length, and per frame
+               segmentations (RLE or null), areas (int or null), bboxes ([x, y, w, h] or null)
+  categories:  [{"id": 1, "name": "object"}]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from pycocotools import mask as mask_utils
+
+CATEGORIES = [{"id": 1, "name": "object", "supercategory": "object"}]
+
+
+def encode_mask(mask: np.ndarray) -> dict:
+    """Compressed RLE of a binary HxW mask, JSON-ready (counts as text)."""
+    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
+    return {"size": [int(s) for s in rle["size"]], "counts": rle["counts"].decode("ascii")}
+
+
+def decode_mask(rle: dict) -> np.ndarray:
+    """Binary HxW mask (bool) of a compressed or uncompressed RLE."""
+    if isinstance(rle["counts"], list):
+        rle = mask_utils.frPyObjects(rle, *rle["size"])
+    else:
+        rle = {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
+    return mask_utils.decode(rle).astype(bool)
+
+
+def mask_area_and_box(rle: dict) -> tuple[int, list[float]]:
+    encoded = {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
+    return int(mask_utils.area(encoded)), [float(v) for v in mask_utils.toBbox(encoded)]
+
+
+def write_json_atomic(path: Path, payload) -> None:
+    """Write JSON so that readers see the old file or the new one, never half of one."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(payload, f, separators=(",", ":"))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def dataset_file(videos: list[dict], annotations: list[dict], info: dict) -> dict:
+    """A whole YouTube-VIS annotations file, videos and annotations in id order."""
+    return {
+        "info": info,
+        "licenses": [],
+        "categories": CATEGORIES,
+        "videos": sorted(videos, key=lambda v: v["id"]),
+        "annotations": sorted(annotations, key=lambda a: a["id"]),
+    }
+
+
+def load(path: Path) -> dict:
+    with open(path) as f:
+        return json.load(f)

@@ -1,0 +1,324 @@
+"""`stow generate`: physically settled, rendered sequences written as a YouTube-VIS dataset.
+
+Layout of a dataset folder:
+  dataset.json                 the generation arguments (a rerun must match them to resume)
+  annotations.json             YouTube-VIS annotations of all finished sequences
+  videos/NNNNN/rgb/TTTTT.png   colour frames
+  videos/NNNNN/depth/TTTTT.png metric depth, 16-bit millimetres (0 = no reading)
+  videos/NNNNN/sequence.json   this sequence's video record and annotations
+
+Each sequence is built in a hidden folder and renamed into place when complete, so an interrupted
+run leaves only whole sequences, and a rerun makes just the missing ones. Sequence k's randomness
+depends only on (seed, scene, split, k): any worker, shard or rerun makes the same bytes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import shutil
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from stow.data import ytvis
+from stow.sim.assets import SPLITS, object_pool
+from stow.sim.physics import Physics
+from stow.sim.protocols import EventRates, ShelfBin, Tabletop
+from stow.sim.render import Camera
+from stow.sim.world import build_model, camera_frame, sample_room
+
+SCENES = ("tabletop", "shelf")
+FORMAT = "stow-ytvis/1"
+OCCLUDED_BELOW = 0.5  # an object with less than half of its silhouette visible is "occluded"
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    scene: str = "tabletop"
+    split: str = "train"
+    sequences: int = 10
+    frames: int = 15
+    width: int = 320
+    height: int = 240
+    seed: int = 0
+    sources: tuple[str, ...] = ("procedural",)
+    rates: EventRates = field(default_factory=EventRates)
+    min_mask_pixels: int = 10  # smaller visible slivers are annotated as hidden (null)
+    depth_noise: bool = True
+
+    def __post_init__(self):
+        if self.scene not in SCENES:
+            raise ValueError(f"--scene must be one of {SCENES}, not {self.scene!r}")
+        if self.split not in SPLITS:
+            raise ValueError(f"--split must be one of {SPLITS}, not {self.split!r}")
+        if self.sequences < 1 or self.frames < 1:
+            raise ValueError("--sequences and --frames must be at least 1")
+        if not (16 <= self.width <= 1920 and 16 <= self.height <= 1440):
+            raise ValueError(f"--size {self.width}x{self.height} is outside 16x16 .. 1920x1440")
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["sources"] = list(self.sources)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> GenerateConfig:
+        d = dict(d)
+        d["rates"] = EventRates(**d["rates"])
+        d["sources"] = tuple(d["sources"])
+        return cls(**d)
+
+
+def sequence_rng(cfg: GenerateConfig, index: int) -> np.random.Generator:
+    return np.random.default_rng([cfg.seed, SCENES.index(cfg.scene), SPLITS.index(cfg.split), index])
+
+
+@functools.lru_cache(maxsize=4)
+def _pool(split: str, sources: tuple[str, ...]):
+    return object_pool(split, sources)
+
+
+def _noisy_depth(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Structured-light style noise: sigma grows with depth squared, plus a few lost readings."""
+    sigma = rng.uniform(0.001, 0.003) * depth**2
+    noisy = depth + rng.normal(0.0, 1.0, depth.shape) * sigma
+    noisy[rng.random(depth.shape) < 0.003] = 0
+    noisy[depth <= 0] = 0
+    return noisy
+
+
+def _round(values, digits: int = 5) -> list[float]:
+    return [round(float(v), digits) for v in np.ravel(values)]
+
+
+def make_sequence(cfg: GenerateConfig, index: int, out: Path) -> int:
+    """Simulate, render and write sequence `index` into out/videos/NNNNN; returns its frame count."""
+    rng = sequence_rng(cfg, index)
+    noise_rng = np.random.default_rng([cfg.seed, SCENES.index(cfg.scene), SPLITS.index(cfg.split), index, 1])
+    room = sample_room(cfg.scene, rng)
+    pool = _pool(cfg.split, cfg.sources)
+    wanted = Tabletop.objects_needed(cfg.frames) if cfg.scene == "tabletop" else cfg.frames + 12
+    if len(pool) < wanted and cfg.scene == "tabletop":
+        raise ValueError(f"{cfg.frames} tabletop frames need {wanted} objects; the {cfg.split} pool has {len(pool)}")
+    chosen = [pool[k] for k in rng.choice(len(pool), size=min(wanted, len(pool)), replace=False)]
+    physics = Physics(build_model(room, chosen, rng, cfg.width, cfg.height))
+    camera = Camera(physics, cfg.width, cfg.height)
+    if cfg.scene == "tabletop":
+        protocol = Tabletop(physics, room, [a.kind for a in chosen], rng, cfg.rates)
+    else:
+        protocol = ShelfBin(physics, room, rng, cfg.rates)
+
+    name = f"{index:05d}"
+    video_id = index + 1
+    final = out / "videos" / name
+    tmp = out / "videos" / f".tmp-{name}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "rgb").mkdir(parents=True)
+    (tmp / "depth").mkdir()
+
+    order: dict[int, int] = {}  # pool index -> placement order (1 = placed first)
+    masks: dict[int, list] = {}
+    frames_meta = []
+    for t, events in enumerate(protocol.frames(cfg.frames)):
+        for i in events.added:
+            order[i] = len(order) + 1
+        rgb = camera.rgb()
+        depth = camera.depth()
+        if cfg.depth_noise:
+            depth = _noisy_depth(depth, noise_rng)
+        ids = camera.instance_ids()
+        visible = camera.visible_fractions()
+        cv2.imwrite(str(tmp / "rgb" / f"{t:05d}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(tmp / "depth" / f"{t:05d}.png"), np.clip(np.round(depth * 1000), 0, 65535).astype(np.uint16))
+        for i in order:
+            mask = ids == i
+            seen = physics.active[i] and mask.sum() >= cfg.min_mask_pixels
+            masks.setdefault(i, [None] * t).append(ytvis.encode_mask(mask) if seen else None)
+        oid = lambda i: video_id * 1000 + order[i]  # noqa: E731  annotation id of pool index i
+        frames_meta.append(
+            {
+                "events": {
+                    "added": [oid(i) for i in events.added],
+                    "moved": [oid(i) for i in events.moved],
+                    "flipped": [oid(i) for i in events.flipped],
+                    "removed": [oid(i) for i in events.removed],
+                    "occluded": sorted(oid(i) for i, f in visible.items() if f < OCCLUDED_BELOW),
+                },
+                "occluder": events.occluder,
+                "objects": {
+                    str(oid(i)): {
+                        "pose": _round(np.concatenate(physics.pose(i))),
+                        "visible_fraction": round(visible[i], 4),
+                    }
+                    for i in sorted(visible, key=lambda i: order[i])
+                },
+            }
+        )
+    camera.close()
+
+    rot = camera_frame(room.eye, room.target)
+    cam_to_world = np.eye(4)
+    cam_to_world[:3, :3], cam_to_world[:3, 3] = rot, room.eye
+    video = {
+        "id": video_id,
+        "width": cfg.width,
+        "height": cfg.height,
+        "length": cfg.frames,
+        "file_names": [f"videos/{name}/rgb/{t:05d}.png" for t in range(cfg.frames)],
+        "depth_file_names": [f"videos/{name}/depth/{t:05d}.png" for t in range(cfg.frames)],
+        "depth_scale": 0.001,
+        "scene": cfg.scene,
+        "split": cfg.split,
+        "seed": cfg.seed,
+        "sequence_index": index,
+        "camera": {
+            "intrinsics": [_round(r) for r in camera.intrinsics],
+            "cam_to_world": [_round(r) for r in cam_to_world],
+            "convention": "OpenCV: x right, y down, z forward; world z up, metres",
+            "fovy_degrees": round(room.fovy, 4),
+        },
+        "room": {
+            "bin_size": _round(room.bin_size) if room.bin_size else None,
+            "placement_region": _round(room.region),
+            "lights": [{"pos": _round(li["pos"]), "diffuse": _round(li["diffuse"]),
+                        "directional": li["directional"], "shadow": li["shadow"]} for li in room.lights],
+            "ambient": round(room.ambient, 4),
+        },
+        "objects": [
+            {"id": video_id * 1000 + k, "placement_order": k, **chosen[i].metadata()}
+            for i, k in sorted(order.items(), key=lambda item: item[1])
+        ],
+        "frames": frames_meta,
+    }
+    annotations = []
+    for i, k in sorted(order.items(), key=lambda item: item[1]):
+        segs = masks[i] + [None] * (cfg.frames - len(masks[i]))
+        boxes = [ytvis.mask_area_and_box(s) if s else None for s in segs]
+        annotations.append(
+            {
+                "id": video_id * 1000 + k,
+                "video_id": video_id,
+                "category_id": 1,
+                "iscrowd": 0,
+                "height": cfg.height,
+                "width": cfg.width,
+                "length": cfg.frames,
+                "segmentations": segs,
+                "areas": [b[0] if b else None for b in boxes],
+                "bboxes": [b[1] if b else None for b in boxes],
+            }
+        )
+    ytvis.write_json_atomic(tmp / "sequence.json", {"video": video, "annotations": annotations})
+    shutil.rmtree(final, ignore_errors=True)
+    tmp.rename(final)
+    return cfg.frames
+
+
+def shard_indices(sequences: int, shard: tuple[int, int]) -> list[int]:
+    i, n = shard
+    if not (n >= 1 and 0 <= i < n):
+        raise ValueError(f"--shard must be i/N with 0 <= i < N, not {i}/{n}")
+    return [k for k in range(sequences) if k % n == i]
+
+
+def _check_or_write_manifest(cfg: GenerateConfig, out: Path, shard: tuple[int, int]) -> None:
+    manifest = {"format": FORMAT, "config": cfg.to_dict(), "shard": list(shard)}
+    path = out / "dataset.json"
+    if path.exists():
+        old = ytvis.load(path)
+        if old != manifest:
+            raise ValueError(
+                f"{out} already holds a dataset made with other arguments ({path}); "
+                "rerun with the same arguments to resume, or choose another --out"
+            )
+    else:
+        ytvis.write_json_atomic(path, manifest)
+
+
+def write_annotations(out: Path, indices: list[int], info: dict) -> Path:
+    """Join the finished sequences' records into out/annotations.json."""
+    videos, annotations = [], []
+    for k in indices:
+        record = ytvis.load(out / "videos" / f"{k:05d}" / "sequence.json")
+        videos.append(record["video"])
+        annotations += record["annotations"]
+    path = out / "annotations.json"
+    ytvis.write_json_atomic(path, ytvis.dataset_file(videos, annotations, info))
+    return path
+
+
+def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int, int] = (0, 1), progress: bool = True) -> Path:
+    """Make every missing sequence of `cfg` (this shard's slice), then write annotations.json."""
+    out = Path(out)
+    indices = shard_indices(cfg.sequences, shard)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_or_write_manifest(cfg, out, shard)
+    for stale in (out / "videos").glob(".tmp-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    missing = [k for k in indices if not (out / "videos" / f"{k:05d}" / "sequence.json").exists()]
+    bar = tqdm(total=len(indices), initial=len(indices) - len(missing), unit="seq", disable=not progress,
+               desc=f"{cfg.scene}/{cfg.split}")
+    start, frames_done = time.perf_counter(), 0
+
+    def done(frames: int) -> None:
+        nonlocal frames_done
+        frames_done += frames
+        bar.update(1)
+        bar.set_postfix(frames_per_s=f"{frames_done / (time.perf_counter() - start):.1f}")
+
+    try:
+        if workers <= 1:
+            for k in missing:
+                done(make_sequence(cfg, k, out))
+        else:
+            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+                pending = {pool.submit(make_sequence, cfg, k, out) for k in missing}
+                try:
+                    while pending:
+                        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                        for f in finished:
+                            done(f.result())
+                except BaseException:
+                    for f in pending:
+                        f.cancel()
+                    raise
+    finally:
+        bar.close()
+    info = {"description": f"stow synthetic {cfg.scene} {cfg.split}", "format": FORMAT, "shard": list(shard)}
+    return write_annotations(out, indices, info)
+
+
+def merge(out: Path, parts: list[Path]) -> Path:
+    """Join shard folders of one dataset into `out` (copies their sequences)."""
+    out = Path(out)
+    manifests = [ytvis.load(Path(p) / "dataset.json") for p in parts]
+    configs = {str(m["config"]) for m in manifests}
+    if len(configs) != 1:
+        raise ValueError("the folders to merge were made with different arguments; only shards of one dataset merge")
+    cfg = GenerateConfig.from_dict(manifests[0]["config"])
+    seen: dict[int, Path] = {}
+    for part in parts:
+        for seq in sorted((Path(part) / "videos").glob("[0-9]*")):
+            if (seq / "sequence.json").exists():
+                seen.setdefault(int(seq.name), seq)
+    missing = sorted(set(range(cfg.sequences)) - set(seen))
+    if missing:
+        raise ValueError(f"the shards lack {len(missing)} sequences (first: {missing[0]}); finish them before merging")
+    out.mkdir(parents=True, exist_ok=True)
+    _check_or_write_manifest(cfg, out, (0, 1))
+    for k, seq in sorted(seen.items()):
+        target = out / "videos" / seq.name
+        if not target.exists():
+            tmp = out / "videos" / f".tmp-{seq.name}"
+            shutil.rmtree(tmp, ignore_errors=True)
+            shutil.copytree(seq, tmp)
+            tmp.rename(target)
+    info = {"description": f"stow synthetic {cfg.scene} {cfg.split}", "format": FORMAT, "shard": [0, 1]}
+    return write_annotations(out, list(range(cfg.sequences)), info)

@@ -1,0 +1,83 @@
+"""Offscreen rendering of RGB, metric depth and instance ids from the sequence's camera."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from stow.sim.physics import Physics
+
+VISIBILITY_WIDTH = 96  # visible fractions are measured at this coarse width; enough for a fraction
+
+
+class Camera:
+    """Renders the `cam` camera of a world; instance ids are pool indices, -1 for background."""
+
+    def __init__(self, physics: Physics, width: int, height: int):
+        self.physics = physics
+        self.width, self.height = width, height
+        self.renderer = mujoco.Renderer(physics.model, height, width)
+        small_h = max(8, round(VISIBILITY_WIDTH * height / width))
+        self.small = mujoco.Renderer(physics.model, small_h, VISIBILITY_WIDTH)
+        self.small.enable_segmentation_rendering()
+        self.geom_object = physics.geom_object_index()
+        fy = (height / 2) / np.tan(np.radians(physics.model.cam_fovy[0]) / 2)
+        self.intrinsics = np.array([[fy, 0, (width - 1) / 2], [0, fy, (height - 1) / 2], [0, 0, 1.0]])
+
+    def rgb(self) -> np.ndarray:
+        self.renderer.update_scene(self.physics.data, "cam")
+        return self.renderer.render().copy()
+
+    def depth(self) -> np.ndarray:
+        """Distance along the optical axis in metres (0 where nothing is hit)."""
+        self.renderer.enable_depth_rendering()
+        self.renderer.update_scene(self.physics.data, "cam")
+        depth = self.renderer.render().copy()
+        self.renderer.disable_depth_rendering()
+        depth[depth >= self.physics.model.vis.map.zfar * self.physics.model.stat.extent * 0.99] = 0
+        return depth
+
+    def _ids(self, renderer: mujoco.Renderer) -> np.ndarray:
+        renderer.update_scene(self.physics.data, "cam")
+        seg = renderer.render()
+        geom = seg[..., 0]
+        is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (geom >= 0)
+        ids = np.full(geom.shape, -1, dtype=int)
+        ids[is_geom] = self.geom_object[geom[is_geom]]
+        return ids
+
+    def instance_ids(self) -> np.ndarray:
+        self.renderer.enable_segmentation_rendering()
+        ids = self._ids(self.renderer)
+        self.renderer.disable_segmentation_rendering()
+        return ids
+
+    def visible_fractions(self) -> dict[int, float]:
+        """For each active object, the share of its silhouette that is not hidden by anything.
+
+        Each object is rendered alone (the others moved away for one kinematics pass) at a coarse
+        resolution and compared with its visible pixels in the full scene at the same resolution.
+        """
+        physics = self.physics
+        data = physics.data
+        scene_ids = self._ids(self.small)
+        saved_qpos, saved_mocap = data.qpos.copy(), data.mocap_pos.copy()
+        fractions = {}
+        active = np.flatnonzero(physics.active)
+        physics.park_occluder()
+        for i in active:
+            for j in active:
+                if j != i:
+                    adr = physics.qpos_adr[j]
+                    data.qpos[adr : adr + 3] = physics.park_position(j)
+            mujoco.mj_kinematics(physics.model, data)
+            alone = int((self._ids(self.small) == i).sum())
+            data.qpos[:] = saved_qpos
+            fractions[int(i)] = 0.0 if alone == 0 else min(1.0, int((scene_ids == i).sum()) / alone)
+        data.mocap_pos[:] = saved_mocap
+        mujoco.mj_forward(physics.model, data)
+        return fractions
+
+    def close(self) -> None:
+        self.renderer.close()
+        self.small.close()

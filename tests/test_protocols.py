@@ -1,0 +1,80 @@
+"""The paper's two protocols on real MuJoCo worlds: schedules, settling, no interpenetration."""
+
+from __future__ import annotations
+
+import copy
+
+import mujoco
+import numpy as np
+
+from stow.data import ytvis
+from stow.sim.assets import object_pool
+from stow.sim.generate import GenerateConfig, generate
+from stow.sim.physics import Physics
+from stow.sim.protocols import MAX_PENETRATION, EventRates, ShelfBin, Tabletop
+from stow.sim.world import build_model, sample_room
+
+
+def _world(scene, count, seed):
+    rng = np.random.default_rng(seed)
+    room = sample_room(scene, rng)
+    pool = object_pool("train")
+    chosen = [pool[k] for k in rng.choice(len(pool), size=count, replace=False)]
+    return Physics(build_model(room, chosen, rng, 64, 48)), room, chosen, rng
+
+
+def test_tabletop_schedule_adds_ten_then_shuffles(tmp_path):
+    generate(GenerateConfig(scene="tabletop", sequences=1, frames=15, width=48, height=36, seed=11), tmp_path, progress=False)
+    video = ytvis.load(tmp_path / "annotations.json")["videos"][0]
+    added = [len(f["events"]["added"]) for f in video["frames"]]
+    assert added == [1] * 10 + [0] * 5
+    assert len(video["objects"]) == 10
+    for frame in video["frames"][10:]:
+        events = frame["events"]
+        assert events["moved"] or events["flipped"] or events["removed"]
+    assert sum(len(f["events"]["moved"]) + len(f["events"]["flipped"]) for f in video["frames"][1:10]) > 0
+
+
+def test_tabletop_scenes_settle_without_interpenetration():
+    physics, room, chosen, rng = _world("tabletop", 8, seed=5)
+    protocol = Tabletop(physics, room, [a.kind for a in chosen], rng, EventRates(move=0.5, flip=0.3, remove=0.0))
+    for t, events in enumerate(protocol.frames(12)):
+        assert physics.max_penetration() <= MAX_PENETRATION
+        active = np.flatnonzero(physics.active)
+        assert len(active) == min(t + 1, 8)
+        later = copy.copy(physics.data)
+        mujoco.mj_step(physics.model, later, nstep=250)  # half a second more changes nothing: settled
+        for i in active:
+            pos, _ = physics.pose(i)
+            adr = physics.qpos_adr[i]
+            assert pos[2] > 0, "objects rest on the table, not below it"
+            assert np.linalg.norm(later.qpos[adr : adr + 3] - pos) < 0.003
+
+
+def test_shelf_starts_nearly_full_and_keeps_books_upright():
+    physics, room, chosen, rng = _world("shelf", 16, seed=2)
+    protocol = ShelfBin(physics, room, rng, EventRates(remove=0.0))
+    frames = list(protocol.frames(6))
+    first = frames[0]
+    assert len(first.added) >= max(2, protocol.capacity - 1) or not protocol.unused
+    assert all(not f.removed for f in frames)
+    width, depth, height = room.bin_size
+    for i in np.flatnonzero(physics.active):
+        pos, quat = physics.pose(i)
+        half = physics.world_half_extents(i, quat)
+        assert -width / 2 - 0.005 < pos[0] < width / 2 + 0.005 and 0 < pos[1] < depth
+        assert physics.max_penetration() <= MAX_PENETRATION
+    assert int(physics.active.sum()) <= protocol.capacity <= 5
+
+
+def test_removals_and_occluder_can_be_forced_and_switched_off(tmp_path):
+    cfg = GenerateConfig(scene="tabletop", sequences=1, frames=8, width=48, height=36,
+                         rates=EventRates(remove=1.0, occlude=1.0))
+    generate(cfg, tmp_path / "on", progress=False)
+    frames = ytvis.load(tmp_path / "on/annotations.json")["videos"][0]["frames"]
+    assert any(f["events"]["removed"] for f in frames) and all(f["occluder"] for f in frames)
+    cfg = GenerateConfig(scene="tabletop", sequences=1, frames=8, width=48, height=36,
+                         rates=EventRates(remove=0.0, occlude=0.0))
+    generate(cfg, tmp_path / "off", progress=False)
+    frames = ytvis.load(tmp_path / "off/annotations.json")["videos"][0]["frames"]
+    assert not any(f["events"]["removed"] or f["occluder"] for f in frames)
