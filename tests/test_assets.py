@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import numpy as np
+import pytest
+
 from stow.data import ytvis
 from stow.sim.assets import PROCEDURAL_POOL_SIZE, object_pool
+from stow.sim.generate import GenerateConfig, generate
+from stow.sim.physics import Physics
+from stow.sim.world import build_model, sample_room
 
 
 def test_pools_are_disjoint():
@@ -25,3 +31,33 @@ def test_datasets_use_only_their_split(tabletop_dir, shelf_dir):
         for video in ytvis.load(root / "annotations.json")["videos"]:
             assert video["split"] == split
             assert {o["asset_id"] for o in video["objects"]} <= pool
+
+
+def test_scans_are_opt_in_and_carry_their_licence():
+    assert all(a.source == "procedural" for a in object_pool("train"))
+    with pytest.warns(UserWarning, match="non-commercial"):
+        hope = object_pool("train", ("hope",))
+    assert len(hope) == 5 and all("NC" in a.licence and a.mesh_file.is_file() for a in hope)
+    with pytest.warns(UserWarning, match="non-commercial"):
+        test_scans = object_pool("test", ("hope", "scanned"))
+    assert not {a.asset_id for a in hope} & {a.asset_id for a in test_scans}
+    with pytest.raises(ValueError, match="unknown asset sources"):
+        object_pool("train", ("turbosquid",))
+
+
+def test_scanned_objects_render_at_their_real_size(tmp_path):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        generate(GenerateConfig(scene="tabletop", split="train", sequences=1, frames=3, width=64, height=48,
+                                sources=("hope",)), tmp_path, progress=False)
+    data = ytvis.load(tmp_path / "annotations.json")
+    assert {o["source"] for o in data["videos"][0]["objects"]} == {"hope"}
+    assert sum(seg is not None for a in data["annotations"] for seg in a["segmentations"]) >= 3
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        milk = [a for a in object_pool("test", ("hope",)) if a.asset_id == "hope-yellow_milk"]
+    rng = np.random.default_rng(0)
+    physics = Physics(build_model(sample_room("tabletop", rng), milk, rng, 64, 48))
+    assert 0.17 < 2 * physics.half_extents[0].max() < 0.21  # a 19 cm milk carton, not 19 m

@@ -66,3 +66,22 @@ def test_show_draws_a_contact_sheet(tabletop_dir, tmp_path, capsys):
     assert sheet.shape[1] == 3 * (96 + 4) and sheet.shape[0] > 2 * 2 * 72
     assert main(["data", "show", str(tabletop_dir), "--video", "7", "--out", str(out)]) == 1
     assert "out of range" in capsys.readouterr().err
+
+
+def test_demo_makes_checks_and_draws_both_scenes(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    for scene in ("tabletop", "shelf"):
+        assert f"{scene}: " in out and (tmp_path / f"{scene}.png").stat().st_size > 10_000
+        assert (tmp_path / scene / "annotations.json").is_file()
+
+
+def test_generate_flags_reach_the_protocol(tmp_path, capsys):
+    args = ["generate", "--scene", "tabletop", "--sequences", "1", "--frames", "6", "--size", "48x36",
+            "--p-remove", "1", "--no-occluder", "--quiet", "--out", str(tmp_path)]
+    assert main(args) == 0
+    frames = json.loads((tmp_path / "annotations.json").read_text())["videos"][0]["frames"]
+    assert any(f["events"]["removed"] for f in frames) and not any(f["occluder"] for f in frames)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["generate", "--scene", "shelf", "--size", "big", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2 and "size must look like 320x240" in capsys.readouterr().err

@@ -64,7 +64,7 @@ def test_shelf_starts_nearly_full_and_keeps_books_upright():
         half = physics.world_half_extents(i, quat)
         assert -width / 2 - 0.005 < pos[0] < width / 2 + 0.005 and 0 < pos[1] < depth
         assert physics.max_penetration() <= MAX_PENETRATION
-    assert int(physics.active.sum()) <= protocol.capacity <= 5
+    assert int(physics.active.sum()) <= protocol.capacity <= 5 and len(protocol.stowed) == int(physics.active.sum())
 
 
 def test_removals_and_occluder_can_be_forced_and_switched_off(tmp_path):

@@ -104,6 +104,7 @@ _SCANS = {
     "hope": {
         "folder": "stable_hope_objects",
         "licence": "CC BY-NC-SA 4.0 (HOPE dataset, NVIDIA) - non-commercial use only",
+        "scale": 0.01,  # the meshes are in centimetres
         "objects": {
             "blue_ketchup": "train", "butter": "train", "orange_juice": "train", "popcorn": "train",
             "red_alphabet_soup": "train", "green_butter": "test", "yellow_milk": "test",
@@ -112,7 +113,8 @@ _SCANS = {
     "scanned": {
         "folder": "stable_scanned_objects",
         "licence": "unverified (LIBERO asset bundle; upstream licence not stated)",
-        "objects": {"red_bowl": "train", "chefmate_8_frypan": "train", "basin_faucet_base": "test"},
+        "scale": 1.0,  # metres; basin_faucet_base is a sink fitting, not an item, and is left out
+        "objects": {"red_bowl": "train", "chefmate_8_frypan": "test"},
     },
 }
 
@@ -135,7 +137,7 @@ def _scans(source: str, split: str) -> list[ObjectAsset]:
         if obj_split != split:
             continue
         folder = root / name
-        objs = sorted(p for p in folder.glob("*.obj") if not p.stem.endswith("_col"))
+        objs = sorted(p for p in folder.glob("*.obj") if "_col" not in p.stem)  # skip collision hulls
         textures = sorted(folder.glob("*.png"))
         if not objs:
             continue
@@ -151,6 +153,7 @@ def _scans(source: str, split: str) -> list[ObjectAsset]:
                 texture_seed=stable_seed(asset_id, "texture"),
                 mesh_file=objs[0],
                 texture_file=textures[0] if textures else None,
+                mesh_scale=table["scale"],
             )
         )
     return found

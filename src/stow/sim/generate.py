@@ -36,6 +36,7 @@ from stow.sim.world import build_model, camera_frame, sample_room
 
 SCENES = ("tabletop", "shelf")
 FORMAT = "stow-ytvis/1"
+SHELF_KIND_WEIGHT = {"box": 3.0, "bottle": 1.0, "can": 0.7, "pouch": 0.5, "tube": 0.5}  # warehouse bins hold mostly boxes
 OCCLUDED_BELOW = 0.5  # an object with less than half of its silhouette visible is "occluded"
 
 
@@ -107,7 +108,9 @@ def make_sequence(cfg: GenerateConfig, index: int, out: Path) -> int:
     wanted = Tabletop.objects_needed(cfg.frames) if cfg.scene == "tabletop" else cfg.frames + 12
     if len(pool) < wanted and cfg.scene == "tabletop":
         raise ValueError(f"{cfg.frames} tabletop frames need {wanted} objects; the {cfg.split} pool has {len(pool)}")
-    chosen = [pool[k] for k in rng.choice(len(pool), size=min(wanted, len(pool)), replace=False)]
+    weights = np.array([SHELF_KIND_WEIGHT.get(a.kind, 1.0) if cfg.scene == "shelf" else 1.0 for a in pool])
+    picks = rng.choice(len(pool), size=min(wanted, len(pool)), replace=False, p=weights / weights.sum())
+    chosen = [pool[k] for k in picks]
     physics = Physics(build_model(room, chosen, rng, cfg.width, cfg.height))
     camera = Camera(physics, cfg.width, cfg.height)
     if cfg.scene == "tabletop":

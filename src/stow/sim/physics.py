@@ -39,6 +39,7 @@ class Physics:
         self.occluder_mocap = model.body_mocapid[model.body("occluder").id]
         mujoco.mj_forward(model, self.data)
         self.half_extents = np.array([self._local_half_extents(i) for i in range(self.count)])
+        self.geom_object = self._geom_object_index()
         for i in range(self.count):
             self.park(i)
         self.park_occluder()
@@ -56,7 +57,7 @@ class Physics:
         # bodies are placed by their frame origin; asymmetric parts keep it near the box centre
         return np.maximum(np.abs(lo), np.abs(hi))
 
-    def geom_object_index(self) -> np.ndarray:
+    def _geom_object_index(self) -> np.ndarray:
         """For each geom id, the pool index of the object it belongs to, or -1."""
         lookup = np.full(self.model.ngeom, -1, dtype=int)
         for i, body in enumerate(self.body_ids):
@@ -119,9 +120,8 @@ class Physics:
     def max_penetration(self) -> float:
         """Deepest contact penetration (metres, >= 0) involving an active object."""
         deepest = 0.0
-        geom_obj = self.geom_object_index()
         for c in self.data.contact[: self.data.ncon]:
-            objs = geom_obj[[c.geom1, c.geom2]]
+            objs = self.geom_object[[c.geom1, c.geom2]]
             if (objs >= 0).any() and self.active[objs[objs >= 0]].all():
                 deepest = max(deepest, -float(c.dist))
         return deepest

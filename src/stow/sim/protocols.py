@@ -73,12 +73,13 @@ class Tabletop:
     def _resting_rotation(self, index: int) -> np.ndarray:
         """A random resting orientation: one of the object's faces (or its round side) down, random yaw."""
         rng = self.rng
-        if self.kinds[index] in ROUND_KINDS and rng.random() < 0.6:
-            tilt = np.eye(3) if rng.random() < 0.85 else _rotation(np.array([1.0, 0, 0]), np.pi)
+        round_upright = self.kinds[index] in ROUND_KINDS and rng.random() < 0.6
+        up = 2 if round_upright else int(rng.integers(3))  # which local axis points up
+        if up == 2:
+            upside_down = rng.random() < (0.15 if round_upright else 0.5)
+            tilt = _rotation(np.array([1.0, 0, 0]), np.pi) if upside_down else np.eye(3)
         else:
-            axis = np.eye(3)[rng.integers(3)]
-            tilt = _rotation(np.cross(axis, [0, 0, 1.0]) if abs(axis[2]) < 1 else np.array([1.0, 0, 0]),
-                             np.pi / 2 if abs(axis[2]) < 1 else rng.choice([0.0, np.pi]))
+            tilt = _rotation(np.cross(np.eye(3)[up], [0, 0, 1.0]), rng.choice([np.pi / 2, -np.pi / 2]))
         wobble = _rotation(rng.normal(size=3), np.radians(rng.uniform(0, 4)))  # no balancing on an edge
         return wobble @ _rotation(np.array([0, 0, 1.0]), rng.uniform(0, 2 * np.pi)) @ tilt
 
@@ -151,21 +152,28 @@ class Tabletop:
 
 
 class ShelfBin:
-    """The paper's shelf-bin protocol: objects stand side by side "akin to books", shortest side
-    along the row, so each shows a face to the camera while neighbours hide parts of it. Frames start
-    once the bin is nearly full; between frames an object may be stowed, flipped, relocated or picked."""
+    """The paper's shelf-bin protocol: objects stand "akin to books", shortest side along the row,
+    in slots from the left wall. A slot may hold a shorter object in front of a taller one, so every
+    object keeps a visible face while neighbours hide much of it. Frames start once the bin is nearly
+    full; between frames an object may be stowed, flipped, relocated or picked out."""
+
+    FRONT_SHARE = 0.4  # chance that a new or relocated object goes in front of a taller one
 
     def __init__(self, physics: Physics, room: Room, rng: np.random.Generator, rates: EventRates):
         self.physics, self.room, self.rng, self.rates = physics, room, rng, rates
         self.capacity = int(rng.integers(3, 6))  # the paper's 3 to 5 objects per bin
-        self.row: list[int] = []  # object indices, left to right
+        self.slots: list[list[int]] = []  # left to right; each slot back to front
         self.rotation: dict[int, np.ndarray] = {}
-        self.gap: dict[int, float] = {}  # space left of each object
-        self.back_gap: dict[int, float] = {}  # space between the object and the back wall
+        self.gap: dict[int, float] = {}  # space left of a slot's back object
+        self.depth_share: dict[int, float] = {}  # where a lone object stands in the free depth (0 = back)
         self.unused = [  # objects that stand in the bin and are not lost in it
             i for i in range(physics.count)
-            if self.fits(physics.half_extents[i], room.bin_size) and 2 * physics.half_extents[i].max() > 0.5 * room.bin_size[2]
+            if self.fits(physics.half_extents[i], room.bin_size) and 2 * physics.half_extents[i].max() > 0.6 * room.bin_size[2]
         ]
+        # stow first the objects whose thickness lets `capacity` of them fill the bin's width
+        target = room.bin_size[0] / (self.capacity + 0.5)
+        closeness = {i: abs(2 * physics.half_extents[i].min() - target) * rng.uniform(0.7, 1.3) for i in self.unused}
+        self.unused.sort(key=closeness.get)
 
     @staticmethod
     def book_rotation(half: np.ndarray, bin_size: tuple[float, float, float]) -> np.ndarray | None:
@@ -186,76 +194,125 @@ class ShelfBin:
     def fits(cls, half: np.ndarray, bin_size) -> bool:
         return cls.book_rotation(half, bin_size) is not None
 
-    def _row_width(self, row: list[int]) -> float:
-        return sum(self.gap[i] + 2 * self.physics.world_half_extents(i, quat_from_matrix(self.rotation[i]))[0] for i in row)
+    @property
+    def stowed(self) -> list[int]:
+        return [i for slot in self.slots for i in slot]
+
+    def _half(self, index: int) -> np.ndarray:
+        return self.physics.world_half_extents(index, quat_from_matrix(self.rotation[index]))
+
+    def _width(self, slots: list[list[int]]) -> float:
+        return sum(self.gap[slot[0]] + max(2 * self._half(i)[0] for i in slot) for slot in slots)
 
     def _lay_out(self) -> None:
-        """Pose every object of the row from the left wall, then let the bin settle."""
+        """Pose every object from the left wall, back to front within a slot, then let the bin settle."""
         width, depth, _ = self.room.bin_size
         x = -width / 2
-        for i in self.row:
-            quat = quat_from_matrix(self.rotation[i])
-            half = self.physics.world_half_extents(i, quat)
-            x += self.gap[i] + half[0]
-            y = depth - half[1] - self.back_gap[i] * max(0.0, depth - 2 * half[1] - 0.004)
-            self.physics.set_pose(i, [x, y, half[2] + 0.003], quat)
-            x += half[0]
+        for slot in self.slots:
+            slot_half = max(self._half(i)[0] for i in slot)
+            x += self.gap[slot[0]] + slot_half
+            halves = [self._half(i) for i in slot]
+            free = depth - sum(2 * h[1] for h in halves) - 0.004 * len(slot)
+            y = depth - (self.depth_share[slot[0]] * max(0.0, free) if len(slot) == 1 else 0.002)
+            for i, half in zip(slot, halves):
+                y -= half[1]
+                self.physics.set_pose(i, [x, y, half[2] + 0.003], quat_from_matrix(self.rotation[i]))
+                y -= half[1] + 0.004
+            x += slot_half
         for _ in range(3):
             self.physics.settle()
             if self.physics.max_penetration() <= MAX_PENETRATION:
                 return
-            for i in self.row:  # widen the gaps and try again
-                self.gap[i] += 0.004
+            for slot in self.slots:  # widen the gaps and try again
+                self.gap[slot[0]] += 0.004
         raise RuntimeError("could not settle the shelf bin without interpenetration")
 
+    def _front_slot(self, index: int, slots: list[list[int]]) -> list[int] | None:
+        """A slot this object can stand in front of: taller objects behind, room in the depth."""
+        half, depth = self._half(index), self.room.bin_size[1]
+        options = [
+            slot for slot in slots
+            if all(self._half(j)[2] > half[2] + 0.02 for j in slot)
+            and sum(2 * self._half(j)[1] + 0.004 for j in slot) + 2 * half[1] < depth - 0.004
+        ]
+        return options[int(self.rng.integers(len(options)))] if options else None
+
+    def _put(self, index: int) -> bool:
+        """Stand an object in the bin: in front of a taller one, or in a new slot at a random place."""
+        slots = [list(s) for s in self.slots]
+        front = self._front_slot(index, slots) if self.rng.random() < self.FRONT_SHARE else None
+        if front is not None:
+            front.append(index)
+        else:
+            slots.insert(int(self.rng.integers(len(slots) + 1)), [index])
+        if self._width(slots) > self.room.bin_size[0] - 0.005:
+            return False
+        self.slots = slots
+        self.depth_share[index] = float(self.rng.uniform(0.0, 0.35))  # near the back, like books: none hides another whole
+        return True
+
+    def _take(self, index: int) -> None:
+        slot = next(s for s in self.slots if index in s)
+        slot.remove(index)
+        if slot:
+            self.gap[slot[0]] = max(self.gap[slot[0]], self.gap.get(index, 0.0))
+        self.slots = [s for s in self.slots if s]
+
+    def _relocate(self, index: int) -> bool:
+        """Take an object out and stand it somewhere else in the bin; False if no other place fits."""
+        before = [list(slot) for slot in self.slots]
+        gaps = dict(self.gap)
+        for _ in range(4):
+            self._take(index)
+            if self._put(index) and self.slots != before:
+                return True
+            self.slots, self.gap = [list(slot) for slot in before], dict(gaps)
+        return False
+
     def _stow(self, index: int) -> bool:
-        """Insert a new object at a random place in the row if there is room."""
+        """Insert a new object if the bin has room for it."""
+        if len(self.stowed) >= self.capacity:
+            return False
         self.rotation[index] = self.book_rotation(self.physics.half_extents[index], self.room.bin_size)
         if self.rng.random() < 0.5:
             self.rotation[index] = _rotation(np.array([0, 0, 1.0]), np.pi) @ self.rotation[index]
         self.gap[index] = float(self.rng.uniform(0.002, 0.02))
-        self.back_gap[index] = float(self.rng.uniform(0.0, 1.0))  # share of the free depth behind it
-        if len(self.row) >= self.capacity or self._row_width(self.row + [index]) > self.room.bin_size[0] - 0.005:
+        if not self._put(index):
             return False
-        self.row.insert(int(self.rng.integers(len(self.row) + 1)), index)
         self.unused.remove(index)
         return True
 
     def frames(self, count: int):
         rng, rates = self.rng, self.rates
         first = FrameEvents()
-        while self.unused and len(self.row) < max(2, self.capacity - 1):  # fill until nearly full
+        while self.unused and len(self.stowed) < max(3, self.capacity - 1):  # fill until nearly full
             candidate = self.unused[0]
-            if self._stow(candidate):
-                first.added.append(candidate)
-            else:
+            if not self._stow(candidate):
                 break
+            first.added.append(candidate)
         self._lay_out()
         yield first
         for _ in range(count - 1):
             self.physics.park_occluder()
             events = FrameEvents()
-            if len(self.row) > 2 and rng.random() < rates.remove:
-                picked = int(rng.choice(self.row))
-                self.row.remove(picked)
+            if len(self.stowed) > 2 and rng.random() < rates.remove:
+                picked = int(rng.choice(self.stowed))
+                self._take(picked)
                 self.physics.park(picked)
                 events.removed.append(picked)
-            for i in list(self.row):
+            for i in self.stowed:
                 if rng.random() < rates.flip:
                     axis = np.eye(3)[int(rng.choice([1, 2]))]  # upside down, or back to front
                     self.rotation[i] = _rotation(axis, np.pi) @ self.rotation[i]
                     events.flipped.append(i)
-                if rng.random() < rates.move and len(self.row) > 1:
-                    self.row.remove(i)
-                    self.row.insert(int(rng.integers(len(self.row) + 1)), i)
-                    self.back_gap[i] = float(rng.uniform(0.0, 1.0))
+                if rng.random() < rates.move and len(self.stowed) > 1 and self._relocate(i):
                     events.moved.append(i)
             if self.unused and rng.random() < rates.insert:
                 candidate = self.unused[0]
                 if self._stow(candidate):
                     events.added.append(candidate)
             if not (events.added or events.moved or events.flipped or events.removed):
-                i = int(rng.choice(self.row))
+                i = int(rng.choice(self.stowed))
                 self.rotation[i] = _rotation(np.array([0, 0, 1.0]), np.pi) @ self.rotation[i]
                 events.flipped.append(i)
             self._lay_out()

@@ -20,7 +20,6 @@ class Camera:
         small_h = max(8, round(VISIBILITY_WIDTH * height / width))
         self.small = mujoco.Renderer(physics.model, small_h, VISIBILITY_WIDTH)
         self.small.enable_segmentation_rendering()
-        self.geom_object = physics.geom_object_index()
         fy = (height / 2) / np.tan(np.radians(physics.model.cam_fovy[0]) / 2)
         self.intrinsics = np.array([[fy, 0, (width - 1) / 2], [0, fy, (height - 1) / 2], [0, 0, 1.0]])
 
@@ -43,7 +42,7 @@ class Camera:
         geom = seg[..., 0]
         is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (geom >= 0)
         ids = np.full(geom.shape, -1, dtype=int)
-        ids[is_geom] = self.geom_object[geom[is_geom]]
+        ids[is_geom] = self.physics.geom_object[geom[is_geom]]
         return ids
 
     def instance_ids(self) -> np.ndarray:

@@ -57,7 +57,7 @@ def sample_room(scene: str, rng: np.random.Generator) -> Room:
         return Room(scene, float(fovy), eye, target, (-sx, sx, -sy, sy), None, lights, float(rng.uniform(0.15, 0.35)),
                     int(rng.integers(2**62)))
     if scene == "shelf":
-        width, depth, height = rng.uniform(0.26, 0.38), rng.uniform(0.22, 0.3), rng.uniform(0.2, 0.28)
+        width, depth, height = rng.uniform(0.3, 0.42), rng.uniform(0.22, 0.3), rng.uniform(0.18, 0.26)
         eye = np.array([rng.normal(0, 0.03), -rng.uniform(0.22, 0.32), height * rng.uniform(0.7, 1.1)])
         target = np.array([rng.normal(0, 0.015), depth * 0.45, height * 0.4 + rng.normal(0, 0.015)])
         return Room(scene, float(rng.uniform(44, 54)), eye, target, (-width / 2, width / 2, 0.0, depth),
