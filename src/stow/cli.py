@@ -123,6 +123,39 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    from stow.config import load_config
+    from stow.train.loop import train
+
+    overrides = list(args.overrides)
+    if args.data:
+        overrides.append(f"train.data={args.data}")
+    if args.out:
+        overrides.append(f"train.out={args.out}")
+    weights = train(load_config(args.config, overrides), resume=args.resume, progress=not args.quiet)
+    print(f"wrote {weights}")
+    return 0
+
+
+def cmd_track(args) -> int:
+    from stow.track.run import load_tracker, track_dataset, track_frames
+
+    if (args.input is None) == (args.data is None):
+        raise ValueError("give either --input (frames of one sequence) or --data (a dataset folder)")
+    if args.device == "auto":
+        import torch
+
+        args.device = "cuda" if torch.cuda.is_available() else "cpu"
+    tracker = load_tracker(args.weights, args.device, delta_score=args.score_threshold,
+                           delta_match=args.match_threshold, similarity=args.similarity)
+    if args.data is not None:
+        print(f"wrote {track_dataset(tracker, args.data, args.out, progress=not args.quiet)}")
+    else:
+        tracks = track_frames(tracker, args.input, args.out, args.depth)
+        print(f"wrote {args.out / 'results.json'}, masks/ and overlays/: {len(tracks)} tracks")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stow", description="Segment and track unseen objects across discrete frames.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -134,6 +167,29 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_generate(sub)
     sub.choices["generate"].set_defaults(func=cmd_generate)
+
+    train = sub.add_parser("train", help="train the STOW network (single process, or under torchrun for DDP)")
+    train.add_argument("--config", type=Path, help="YAML config (see configs/); defaults otherwise")
+    train.add_argument("--data", help="training dataset folder (sets train.data)")
+    train.add_argument("--out", help="run folder (sets train.out)")
+    train.add_argument("--resume", action="store_true", help="continue the run's last checkpoint")
+    train.add_argument("--quiet", action="store_true")
+    train.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.lr=3e-4 model.multi_frame=false")
+    train.set_defaults(func=cmd_train)
+
+    track = sub.add_parser("track", help="segment and track the objects of a sequence (or of a whole dataset)")
+    track.add_argument("--weights", type=Path, required=True)
+    track.add_argument("--input", help="a folder of frames (sorted by name) or a glob, in capture order")
+    track.add_argument("--depth", help="matching depth PNGs (16-bit millimetres), for RGB-D weights")
+    track.add_argument("--data", type=Path, help="track every video of this dataset folder instead")
+    track.add_argument("--out", type=Path, required=True)
+    track.add_argument("--score-threshold", type=float, default=0.6, help="delta_score: keep tokens above it")
+    track.add_argument("--match-threshold", type=float, default=0.2, help="delta_match: false-alarm similarity")
+    track.add_argument("--similarity", choices=["max", "latest"], default="max",
+                       help="trajectory similarity: max over members (paper) or latest member (public code)")
+    track.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (auto: cuda when present)")
+    track.add_argument("--quiet", action="store_true")
+    track.set_defaults(func=cmd_track)
 
     data = sub.add_parser("data", help="check, draw or merge datasets").add_subparsers(dest="data_command", required=True)
     check = data.add_parser("check", help="validate a YouTube-VIS dataset folder and summarise it")

@@ -1,0 +1,29 @@
+# The CPU default: MobileNetV2 backbone, small transformer; trains on a laptop.
+model:
+  backbone: mobilenet_v2
+  hidden_dim: 128
+  num_queries: 30
+  nheads: 4
+  dim_feedforward: 512
+  dec_layers: 4
+  enc_layers: 1
+  mask_dim: 64
+  track_dim: 64
+  multi_frame: true
+loss:
+  num_points: 4096
+  contrastive_weight: 0.0
+train:
+  data: data/shelf-train
+  val_data: data/shelf-test
+  out: runs/cpu-shelf
+  size: [320, 240]
+  frames: 2
+  batch_size: 1
+  iterations: 3000
+  lr: 1.0e-4
+  warmup_iters: 100
+  lr_steps: [2600]
+  clip_grad_norm: 1.0
+  checkpoint_every: 100
+  eval_every: 500

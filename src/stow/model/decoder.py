@@ -1,0 +1,100 @@
+"""STOW's object-query decoder: Mask2Former's masked-attention blocks, each ending with the paper's
+multi-frame attention layer, through which the queries of every frame see those of all frames."""
+
+from __future__ import annotations
+
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from stow.config import ModelConfig
+from stow.model.heads import PredictionHeads
+from stow.model.pixel_decoder import FeedForward, sine_positions
+
+
+def attention_mask(mask_logits: Tensor, size: tuple[int, int], nheads: int) -> Tensor:
+    """Masked attention: each query sees only where its previous mask has sigmoid >= 0.5; a query
+    whose mask is empty at this level sees everywhere, rather than nothing.
+    mask_logits [N, Q, h, w] -> bool [N * nheads, Q, H*W], True = blocked."""
+    resized = F.interpolate(mask_logits.detach(), size=size, mode="bilinear", align_corners=False)
+    blocked = (resized.sigmoid() < 0.5).flatten(2)
+    blocked[blocked.all(-1)] = False
+    return blocked.repeat_interleave(nheads, dim=0)
+
+
+class MultiFrameAttention(nn.Module):
+    """Queries of frame t attend to the queries of all T frames of their sequence; post-norm residual."""
+
+    def __init__(self, dim: int, nheads: int, dropout: float):
+        super().__init__()
+        self.attn = nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
+        self.dropout = nn.Dropout(dropout)
+        self.norm = nn.LayerNorm(dim)
+
+    def forward(self, x: Tensor, query_pos: Tensor, batch: int, frames: int) -> Tensor:
+        """x, query_pos [B*T, Q, C], sequence-major."""
+        n, q, c = x.shape
+        tokens = x.reshape(batch, frames * q, c)
+        keys = tokens + query_pos.reshape(batch, frames * q, c)
+        out = self.attn(keys, keys, tokens, need_weights=False)[0]
+        return self.norm(tokens + self.dropout(out)).reshape(n, q, c)
+
+
+class DecoderBlock(nn.Module):
+    """Masked cross-attention, self-attention, FFN, then (optionally) multi-frame attention."""
+
+    def __init__(self, dim: int, nheads: int, dim_feedforward: int, dropout: float, multi_frame: bool):
+        super().__init__()
+        self.cross_attn = nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
+        self.cross_norm = nn.LayerNorm(dim)
+        self.self_attn = nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
+        self.self_norm = nn.LayerNorm(dim)
+        self.dropout = nn.Dropout(dropout)
+        self.ffn = FeedForward(dim, dim_feedforward, dropout)
+        self.multi_frame = MultiFrameAttention(dim, nheads, dropout) if multi_frame else None
+
+    def forward(self, x: Tensor, query_pos: Tensor, memory: Tensor, memory_pos: Tensor, mask: Tensor,
+                batch: int, frames: int) -> Tensor:
+        out = self.cross_attn(x + query_pos, memory + memory_pos, memory, attn_mask=mask, need_weights=False)[0]
+        x = self.cross_norm(x + self.dropout(out))
+        q = x + query_pos
+        x = self.self_norm(x + self.dropout(self.self_attn(q, q, x, need_weights=False)[0]))
+        x = self.ffn(x)
+        if self.multi_frame is not None:
+            x = self.multi_frame(x, query_pos, batch, frames)
+        return x
+
+
+class QueryDecoder(nn.Module):
+    def __init__(self, cfg: ModelConfig, num_levels: int = 3):
+        super().__init__()
+        dim = cfg.hidden_dim
+        self.nheads = cfg.nheads
+        self.query_feat = nn.Embedding(cfg.num_queries, dim)
+        self.query_pos = nn.Embedding(cfg.num_queries, dim)
+        self.level_embed = nn.Embedding(num_levels, dim)
+        self.blocks = nn.ModuleList(
+            DecoderBlock(dim, cfg.nheads, cfg.dim_feedforward, cfg.dropout, cfg.multi_frame)
+            for _ in range(cfg.dec_layers)
+        )
+        self.heads = PredictionHeads(dim, cfg.mask_dim, cfg.track_dim)
+
+    def forward(self, multi_scale: list[Tensor], mask_features: Tensor, batch: int,
+                frames: int) -> list[dict[str, Tensor]]:
+        """multi_scale: maps at strides 32, 16, 8 ([B*T, C, h, w], sequence-major); mask_features the
+        stride-4 pixel embeddings. Returns dec_layers + 1 predictions, the first from the learnable queries."""
+        n = mask_features.shape[0]
+        memories, positions, sizes = [], [], []
+        for i, m in enumerate(multi_scale):
+            h, w = m.shape[-2:]
+            memories.append(m.flatten(2).transpose(1, 2) + self.level_embed.weight[i])
+            positions.append(sine_positions(h, w, m.shape[1], m.device, m.dtype).flatten(1).T[None])
+            sizes.append((h, w))
+        query_pos = self.query_pos.weight[None].expand(n, -1, -1)
+        x = self.query_feat.weight[None].expand(n, -1, -1)
+        predictions = [self.heads(x, mask_features)]
+        for i, block in enumerate(self.blocks):
+            level = i % len(memories)
+            mask = attention_mask(predictions[-1]["masks"], sizes[level], self.nheads)
+            x = block(x, query_pos, memories[level], positions[level], mask, batch, frames)
+            predictions.append(self.heads(x, mask_features))
+        return predictions

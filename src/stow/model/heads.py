@@ -1,0 +1,29 @@
+"""Per-token predictions: existence logits, mask logits (mask embedding . pixel embeddings) and the
+unit tracking embedding the associator compares across frames."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+
+def mlp(dim: int, out: int) -> nn.Sequential:
+    """The paper's two-layer MLP."""
+    return nn.Sequential(nn.Linear(dim, dim), nn.ReLU(inplace=True), nn.Linear(dim, out))
+
+
+class PredictionHeads(nn.Module):
+    def __init__(self, hidden_dim: int, mask_dim: int, track_dim: int):
+        super().__init__()
+        self.norm = nn.LayerNorm(hidden_dim)
+        self.existence = nn.Linear(hidden_dim, 2)  # index 0 = object, 1 = no-object
+        self.mask_embed = mlp(hidden_dim, mask_dim)
+        self.track_embed = mlp(hidden_dim, track_dim)
+
+    def forward(self, queries: Tensor, pixel_embeddings: Tensor) -> dict[str, Tensor]:
+        """queries [N, Q, C], pixel_embeddings [N, mask_dim, h, w] -> logits [N, Q, 2],
+        masks [N, Q, h, w] (logits), track [N, Q, track_dim] (unit norm)."""
+        x = self.norm(queries)
+        masks = torch.einsum("nqc,nchw->nqhw", self.mask_embed(x), pixel_embeddings)
+        return {"logits": self.existence(x), "masks": masks, "track": F.normalize(self.track_embed(x), dim=-1)}

@@ -1,0 +1,87 @@
+"""The STOW network: per-frame encoding (backbone + pixel decoder), then a decoder over all frames.
+
+The two halves are separate so an online tracker can encode each new frame once, cache its
+features and rerun only the decoder over every frame seen so far. Output masks are logits at
+stride 4: ceil(H / 4) x ceil(W / 4), exactly H/4 x W/4 when 4 divides the size; no padding.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from stow.config import ModelConfig
+from stow.model.backbone import build_backbone, normalise_images
+from stow.model.decoder import QueryDecoder
+from stow.model.pixel_decoder import PixelDecoder
+
+
+@dataclass(frozen=True)
+class FrameFeatures:
+    """What the decoder needs from N frames: the stride-4 pixel embeddings and the encoded maps at
+    strides 32, 16, 8 (all with N first)."""
+
+    mask_features: Tensor
+    multi_scale: tuple[Tensor, ...]
+
+    @staticmethod
+    def cat(items: Sequence[FrameFeatures]) -> FrameFeatures:
+        return FrameFeatures(
+            torch.cat([f.mask_features for f in items]),
+            tuple(torch.cat(level) for level in zip(*(f.multi_scale for f in items))),
+        )
+
+
+class STOW(nn.Module):
+    def __init__(self, cfg: ModelConfig | None = None):
+        super().__init__()
+        self.cfg = cfg = cfg or ModelConfig()
+        self.backbone = build_backbone(cfg)
+        self.pixel_decoder = PixelDecoder(self.backbone.channels, cfg.hidden_dim, cfg.mask_dim, cfg.nheads,
+                                          cfg.dim_feedforward, cfg.enc_layers, cfg.enc_points, cfg.dropout)
+        self.decoder = QueryDecoder(cfg)
+
+    @classmethod
+    def from_config(cls, cfg: ModelConfig) -> STOW:
+        return cls(cfg)
+
+    def encode(self, images: Tensor) -> FrameFeatures:
+        """images [N, C, H, W]: RGB in [0, 1], then depth in metres when in_channels is 4."""
+        if images.dim() != 4 or images.shape[1] != self.cfg.in_channels:
+            raise ValueError(f"expected images [N, {self.cfg.in_channels}, H, W], got {list(images.shape)}")
+        mask_features, multi_scale = self.pixel_decoder(self.backbone(normalise_images(images)))
+        return FrameFeatures(mask_features, tuple(multi_scale))
+
+    def decode(self, features: FrameFeatures | Sequence[FrameFeatures], batch: int = 1,
+               frames: int | None = None) -> dict[str, list[dict[str, Tensor]]]:
+        """Features of B*T frames, sequence-major (a list is concatenated in order, e.g. one
+        FrameFeatures per frame of one sequence) -> the same dict as forward."""
+        if not isinstance(features, FrameFeatures):
+            features = FrameFeatures.cat(list(features))
+        n = features.mask_features.shape[0]
+        frames = n // batch if frames is None else frames
+        if batch * frames != n:
+            raise ValueError(f"{n} frames of features do not split into batch={batch} x frames={frames}")
+        layers = self.decoder(list(features.multi_scale), features.mask_features, batch, frames)
+        return {"layers": [{k: v.unflatten(0, (batch, frames)) for k, v in p.items()} for p in layers]}
+
+    def forward(self, frames: Tensor) -> dict[str, list[dict[str, Tensor]]]:
+        """frames [B, T, C, H, W] -> {"layers": dec_layers + 1 dicts of "logits" [B, T, Q, 2],
+        "masks" [B, T, Q, ceil(H/4), ceil(W/4)] (logits), "track" [B, T, Q, track_dim] (unit norm)};
+        layers[0] comes from the learnable queries alone, layers[-1] is the final prediction."""
+        if frames.dim() != 5:
+            raise ValueError(f"expected frames [B, T, C, H, W], got {list(frames.shape)}")
+        b, t = frames.shape[:2]
+        return self.decode(self.encode(frames.flatten(0, 1)), batch=b, frames=t)
+
+
+def parameter_groups(model: STOW) -> dict[str, list[nn.Parameter]]:
+    """Trainable parameters split as {"backbone": ..., "other": ...}: the backbone gets a lower learning rate."""
+    groups = {"backbone": [], "other": []}
+    for name, p in model.named_parameters():
+        if p.requires_grad:
+            groups["backbone" if name.startswith("backbone.") else "other"].append(p)
+    return groups

@@ -1,0 +1,106 @@
+"""`stow track`: frames on disk in, YouTube-VIS results, instance-id images and overlays out."""
+
+from __future__ import annotations
+
+import glob
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from stow.data import ytvis
+from stow.track.tracker import Track, Tracker
+from stow.viz import overlay, save_png
+from stow.weights import load_model, read_metadata
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+
+
+def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker:
+    """A Tracker for a weights file, at the input size the network was trained with."""
+    size = read_metadata(weights).get("input_size", "320x240")
+    width, height = (int(v) for v in size.split("x"))
+    return Tracker(load_model(weights, device), (width, height), **options)
+
+
+def frame_paths(source: str) -> list[Path]:
+    """The frames of a folder (sorted by name) or of a glob pattern (sorted), in that order."""
+    path = Path(source)
+    paths = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if path.is_dir() \
+        else [Path(p) for p in sorted(glob.glob(source))]
+    if not paths:
+        raise ValueError(f"no frames found at {source} (a folder of images or a glob like 'shots/*.png')")
+    return paths
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"cannot read {path} as an image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def read_depth(path: Path, scale: float = 0.001) -> np.ndarray:
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None or raw.ndim != 2:
+        raise ValueError(f"cannot read {path} as a single-channel depth image")
+    return raw.astype(np.float32) * scale
+
+
+def results_entries(tracks: list[Track], video_id: int) -> list[dict]:
+    """YouTube-VIS results: one entry per track, exactly one RLE or null per frame."""
+    return [
+        {"video_id": video_id, "score": round(t.score, 6), "category_id": 1,
+         "segmentations": [ytvis.encode_mask(m) if m is not None else None for m in t.masks]}
+        for t in tracks
+    ]
+
+
+def write_sequence(out: Path, images: list[np.ndarray], tracks: list[Track]) -> None:
+    """OUT/masks/NNN.png (16-bit, pixel = track id, 0 = background) and OUT/overlays/NNN.png."""
+    (out / "masks").mkdir(parents=True, exist_ok=True)
+    for t, image in enumerate(images):
+        ids = np.zeros(image.shape[:2], np.uint16)
+        masks = {}
+        for track in tracks:
+            if track.masks[t] is not None:
+                ids[track.masks[t]] = track.id
+                masks[track.id] = track.masks[t]
+        cv2.imwrite(str(out / "masks" / f"{t:03d}.png"), ids)
+        save_png(out / "overlays" / f"{t:03d}.png", overlay(image, masks))
+
+
+def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | None = None) -> list[Track]:
+    paths = frame_paths(source)
+    images = [read_rgb(p) for p in paths]
+    depths = None
+    if depth_source is not None:
+        depth_paths = frame_paths(depth_source)
+        if len(depth_paths) != len(paths):
+            raise ValueError(f"{len(paths)} frames but {len(depth_paths)} depth images at {depth_source}")
+        depths = [read_depth(p) for p in depth_paths]
+    tracks = tracker.track(images, depths)
+    out.mkdir(parents=True, exist_ok=True)
+    ytvis.write_json_atomic(out / "results.json", results_entries(tracks, video_id=1))
+    write_sequence(out, images, tracks)
+    (out / "frames.json").write_text(json.dumps([str(p) for p in paths], indent=1))
+    return tracks
+
+
+def track_dataset(tracker: Tracker, root: Path, out: Path, progress: bool = True) -> Path:
+    """Track every video of a YouTube-VIS dataset folder into one results file."""
+    data = ytvis.load(Path(root) / "annotations.json")
+    results = []
+    for video in tqdm(data["videos"], desc="tracking", unit="video", disable=not progress):
+        images = [read_rgb(Path(root) / name) for name in video["file_names"]]
+        depths = None
+        if tracker.model.cfg.in_channels == 4:
+            scale = video.get("depth_scale", 0.001)
+            depths = [read_depth(Path(root) / name, scale) for name in video["depth_file_names"]]
+        results += results_entries(tracker.track(images, depths), video["id"])
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "results.json"
+    ytvis.write_json_atomic(path, results)
+    return path

@@ -1,0 +1,1 @@
+"""Training: Hungarian matching, point-sampled mask losses and STOW's criterion (`stow.train.losses`)."""

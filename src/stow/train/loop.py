@@ -1,0 +1,224 @@
+"""`stow train`: the training loop, single process or under torchrun (DistributedDataParallel).
+
+A run folder holds config.yaml, log.csv (every loss term, every `log_every` iterations), val.csv
+(held-out losses), checkpoint.safetensors + checkpoint.state.pt (weights; optimiser, schedule and
+scaler state), written atomically every `checkpoint_every` iterations, and weights.safetensors at
+the end. `resume=True` continues from the checkpoint after a crash or a kill.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+import yaml
+from safetensors.torch import load_file
+from torch.nn.parallel import DistributedDataParallel
+from tqdm import tqdm
+
+from stow.config import Config
+from stow.data.dataset import SequenceDataset, collate
+from stow.model.stow import STOW, parameter_groups
+from stow.train.losses import STOWCriterion
+from stow.weights import save_weights
+
+CHECKPOINT = "checkpoint.safetensors"
+STATE = "checkpoint.state.pt"
+CRITERION_PREFIX = "criterion."
+
+
+class TrainingStep(torch.nn.Module):
+    """Network and criterion in one module, so DDP also averages the criterion's learnable
+    temperature across processes."""
+
+    def __init__(self, model: STOW, criterion: STOWCriterion):
+        super().__init__()
+        self.model, self.criterion = model, criterion
+
+    def forward(self, frames: torch.Tensor, targets: list) -> dict[str, torch.Tensor]:
+        outputs = self.model(frames)
+        with torch.autocast(frames.device.type, enabled=False):  # losses in full precision
+            outputs = {"layers": [{k: v.float() for k, v in layer.items()} for layer in outputs["layers"]]}
+            return self.criterion(outputs, targets)
+
+
+def lr_factor(iteration: int, cfg) -> float:
+    """Linear warm-up from warmup_factor, then x lr_gamma at each of lr_steps."""
+    warm = 1.0
+    if iteration < cfg.warmup_iters:
+        alpha = iteration / max(1, cfg.warmup_iters)
+        warm = cfg.warmup_factor * (1 - alpha) + alpha
+    return warm * cfg.lr_gamma ** sum(iteration >= s for s in cfg.lr_steps)
+
+
+def _distributed() -> tuple[int, int, torch.device]:
+    """(rank, world size, device); starts the process group under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    rank = dist.get_rank() if world > 1 else 0
+    if torch.cuda.is_available():
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        return rank, world, torch.device("cuda", local)
+    return rank, world, torch.device("cpu")
+
+
+def _to(targets: list, device: torch.device) -> list:
+    return [[{k: v.to(device) for k, v in frame.items()} for frame in seq] for seq in targets]
+
+
+def _atomic_torch_save(payload, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def _info(cfg: Config, iteration: int) -> dict[str, str]:
+    """Weights-file metadata: what a tracker needs besides the network (its input size)."""
+    return {"iteration": str(iteration), "input_size": f"{cfg.train.size[0]}x{cfg.train.size[1]}"}
+
+
+def save_checkpoint(run: Path, step: TrainingStep, cfg: Config, optimizer, scheduler, scaler, iteration: int) -> None:
+    extra = {CRITERION_PREFIX + k: v for k, v in step.criterion.state_dict().items()}
+    save_weights(run / CHECKPOINT, step.model, cfg.model, extra=extra, info=_info(cfg, iteration))
+    state = {"iteration": iteration, "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+             "scaler": scaler.state_dict()}
+    _atomic_torch_save(state, run / STATE)
+
+
+def load_checkpoint(run: Path, step: TrainingStep, optimizer, scheduler, scaler) -> int:
+    """Restore a run's checkpoint; returns the number of iterations already done."""
+    tensors = load_file(str(run / CHECKPOINT))
+    state = torch.load(run / STATE, map_location="cpu", weights_only=True)  # our own file, still no code
+    step.model.load_state_dict({k: v for k, v in tensors.items() if not k.startswith(CRITERION_PREFIX)}, strict=True)
+    step.criterion.load_state_dict({k[len(CRITERION_PREFIX):]: v for k, v in tensors.items() if k.startswith(CRITERION_PREFIX)})
+    optimizer.load_state_dict(state["optimizer"])
+    scheduler.load_state_dict(state["scheduler"])
+    scaler.load_state_dict(state["scaler"])
+    return int(state["iteration"])
+
+
+class CsvLog:
+    """Appends rows of named numbers; the first row fixes the columns."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def write(self, row: dict) -> None:
+        new = not self.path.exists()
+        with open(self.path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+
+
+@torch.no_grad()
+def evaluate_losses(step: TrainingStep, dataset: SequenceDataset, device: torch.device, max_videos: int = 50) -> dict[str, float]:
+    """Mean loss terms on held-out sequences (no augmentation, fixed frame choice)."""
+    step.eval()
+    totals: dict[str, float] = {}
+    count = min(len(dataset), max_videos)
+    for index in range(count):
+        sample = collate([dataset[index]])
+        losses = step(sample["frames"].to(device), _to(sample["targets"], device))
+        for k, v in losses.items():
+            totals[k] = totals.get(k, 0.0) + float(v) / count
+    step.train()
+    return totals
+
+
+def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
+    """Train per `cfg`; returns the path of the final weights file."""
+    rank, world, device = _distributed()
+    run = Path(cfg.train.out)
+    if rank == 0:
+        run.mkdir(parents=True, exist_ok=True)
+        if not resume and (run / CHECKPOINT).exists():
+            raise ValueError(f"{run} already holds a checkpoint; pass --resume to continue it, or choose another --out")
+        (run / "config.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+    torch.manual_seed(cfg.train.seed + rank)
+
+    model = STOW.from_config(cfg.model).to(device)
+    criterion = STOWCriterion(cfg.loss).to(device)
+    step = TrainingStep(model, criterion).to(device)
+    groups = parameter_groups(model)
+    backbone, rest = groups["backbone"], groups["other"]
+    optimizer = torch.optim.AdamW(
+        [{"params": backbone, "lr": cfg.train.lr * cfg.train.backbone_lr_factor},
+         {"params": rest + list(criterion.parameters()), "lr": cfg.train.lr}],
+        weight_decay=cfg.train.weight_decay,
+    )
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: lr_factor(it, cfg.train))
+    use_amp = cfg.train.amp and device.type == "cuda"
+    scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+    done = load_checkpoint(run, step, optimizer, scheduler, scaler) if resume and (run / CHECKPOINT).exists() else 0
+
+    data = SequenceDataset(cfg.train.data, cfg.train.frames, cfg.train.size, augment=True,
+                           colour_jitter=cfg.train.colour_jitter, rotation_degrees=cfg.train.rotation_degrees,
+                           depth=cfg.model.in_channels == 4, seed=cfg.train.seed + done)
+    val = (SequenceDataset(cfg.train.val_data, cfg.train.frames, cfg.train.size, depth=cfg.model.in_channels == 4,
+                           seed=cfg.train.seed) if cfg.train.val_data and rank == 0 else None)
+    sampler = torch.utils.data.DistributedSampler(data, world, rank, seed=cfg.train.seed) if world > 1 else None
+    loader = torch.utils.data.DataLoader(data, batch_size=cfg.train.batch_size, shuffle=sampler is None, sampler=sampler,
+                                         collate_fn=collate, num_workers=cfg.train.workers, drop_last=len(data) >= cfg.train.batch_size)
+    trainer = DistributedDataParallel(step) if world > 1 else step
+    parameters = [p for group in optimizer.param_groups for p in group["params"]]
+    log, val_log = CsvLog(run / "log.csv"), CsvLog(run / "val.csv")
+
+    bar = tqdm(total=cfg.train.iterations, initial=done, unit="it", disable=not progress or rank != 0, desc="train")
+    epoch, batches, start = done // max(1, len(loader)), None, time.perf_counter()
+    iteration = done
+    while iteration < cfg.train.iterations:
+        if batches is None:
+            if sampler is not None:
+                sampler.set_epoch(epoch)
+            batches, epoch = iter(loader), epoch + 1
+        batch = next(batches, None)
+        if batch is None:
+            batches = None
+            continue
+        frames = batch["frames"].to(device, non_blocking=True)
+        with torch.autocast(device.type, dtype=torch.float16, enabled=use_amp):
+            losses = trainer(frames, _to(batch["targets"], device))
+        total = losses["total"].item()
+        if not math.isfinite(total):
+            raise RuntimeError(f"the loss became {total} at iteration {iteration}; lower train.lr")
+        optimizer.zero_grad(set_to_none=True)
+        scaler.scale(losses["total"]).backward()
+        if cfg.train.clip_grad_norm > 0:
+            scaler.unscale_(optimizer)
+            torch.nn.utils.clip_grad_norm_(parameters, cfg.train.clip_grad_norm)
+        scaler.step(optimizer)
+        scaler.update()
+        scheduler.step()
+        iteration += 1
+        bar.update(1)
+        if rank != 0:
+            continue
+        if iteration % cfg.train.log_every == 0 or iteration == cfg.train.iterations:
+            row = {"iteration": iteration, "lr": optimizer.param_groups[1]["lr"],
+                   "seconds": round(time.perf_counter() - start, 2)}
+            row.update({k: round(v.item(), 6) for k, v in losses.items()})
+            log.write(row)
+            bar.set_postfix(loss=f"{total:.3f}")
+        if iteration % cfg.train.checkpoint_every == 0 or iteration == cfg.train.iterations:
+            save_checkpoint(run, step, cfg, optimizer, scheduler, scaler, iteration)
+        if val is not None and (iteration % cfg.train.eval_every == 0 or iteration == cfg.train.iterations):
+            val_log.write({"iteration": iteration, **{k: round(v, 6) for k, v in evaluate_losses(step, val, device).items()}})
+    bar.close()
+    weights = run / "weights.safetensors"
+    if rank == 0:
+        save_weights(weights, model, cfg.model, info=_info(cfg, iteration))
+    if world > 1:
+        dist.barrier()
+        dist.destroy_process_group()
+    return weights

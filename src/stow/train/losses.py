@@ -1,0 +1,208 @@
+"""STOW's training objective: Mask2Former's class, BCE and Dice terms with deep supervision, plus the
+contrastive and softmax (InfoNCE) tracking terms across the frames of each sequence.
+
+Outputs: {"layers": [{"logits": [B, T, Q, 2], "masks": [B, T, Q, h, w], "track": [B, T, Q, C]}, ...]};
+layers[0] (the learnable queries' own prediction) is not supervised, as in the paper.
+Targets: B sequences of T frames, each {"masks": bool [n, H, W], "ids": long [n]}.
+An id may repeat within a frame (identical objects): the softmax term then follows the paper, each
+copy is the target once with the other copies hidden from the softmax.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from stow.config import LossConfig
+from stow.train.matcher import HungarianMatcher
+from stow.train.points import point_sample, uncertain_points
+
+
+@dataclass
+class FrameMatch:
+    """One frame's assignment: matched queries, their ground-truth rows and ids, and the negative queries."""
+
+    queries: torch.Tensor  # long [m]
+    gt: torch.Tensor  # long [m], rows of the frame's target masks
+    ids: torch.Tensor  # long [m], object ids
+    negatives: torch.Tensor  # bool [Q]: unmatched and below negative_iou with every ground truth
+
+
+def mask_iou(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """IoU [Q, n] of binary masks pred [Q, h, w] and gt [n, h, w]."""
+    p, g = pred.flatten(1).float(), gt.flatten(1).float()
+    inter = p @ g.T
+    union = p.sum(1)[:, None] + g.sum(1)[None, :] - inter
+    return inter / union.clamp_min(1.0)
+
+
+def sigmoid_bce(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """Per-mask mean BCE [M] of point logits pred [M, P] against point targets gt [M, P]."""
+    return F.binary_cross_entropy_with_logits(pred, gt, reduction="none").mean(1)
+
+
+def dice(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """Per-mask Dice loss [M] (+1 smoothing) of point logits pred [M, P] against point targets gt [M, P]."""
+    prob = pred.sigmoid()
+    return 1.0 - (2.0 * (prob * gt).sum(1) + 1.0) / (prob.sum(1) + gt.sum(1) + 1.0)
+
+
+def _mean_or_zero(values: torch.Tensor, anchor: torch.Tensor) -> torch.Tensor:
+    """Mean of values, or a zero still attached to anchor's graph when there are none."""
+    return values.mean() if values.numel() else anchor.sum() * 0.0
+
+
+def contrastive_loss(
+    embeddings: torch.Tensor,
+    labels: torch.Tensor,
+    sequence: torch.Tensor,
+    frame: torch.Tensor,
+    margin: float,
+    positive_margin: float = 0.0,
+) -> torch.Tensor:
+    """DCN-style contrastive loss on tokens [K, C] (unit vectors) with labels [K] (-1 = background).
+
+    Only pairs from different frames of the same sequence count. D = (1 - cos) / 2. Positives (same
+    object) cost D^2 where D > positive_margin; negatives (different objects, or object and
+    background) cost (margin - D)^2 where D < margin; each part is averaged over its hard pairs.
+    """
+    dist = (1.0 - embeddings @ embeddings.T) / 2.0
+    across = (sequence[:, None] == sequence[None, :]) & (frame[:, None] != frame[None, :])
+    same = labels[:, None] == labels[None, :]
+    positive = across & same & (labels[:, None] >= 0) & (dist > positive_margin)
+    negative = across & ~same & (dist < margin)
+    return _mean_or_zero(dist[positive] ** 2, dist) + _mean_or_zero((margin - dist[negative]) ** 2, dist)
+
+
+class STOWCriterion(nn.Module):
+    """The total loss and its named terms. Owns the learnable InfoNCE temperature: optimise its parameters too."""
+
+    def __init__(self, cfg: LossConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.matcher = HungarianMatcher(cfg.class_weight, cfg.mask_weight, cfg.dice_weight, cfg.num_points)
+        self.logit_scale = nn.Parameter(torch.tensor(float(cfg.logit_scale_init)))
+
+    def forward(self, outputs: dict, targets: list[list[dict]]) -> dict[str, torch.Tensor]:
+        """Named terms: class, mask, dice (summed over layers[1:]; per layer as class_1..class_L etc.),
+        contrastive and softmax (final layer), and their weighted sum, total."""
+        layers = outputs["layers"][1:]
+        device = layers[-1]["logits"].device
+        h, w = layers[-1]["masks"].shape[-2:]
+        frames = [[self._frame(f, device, (h, w)) for f in seq] for seq in targets]
+        losses = {}
+        for i, layer in enumerate(layers, start=1):
+            matches = [
+                [self._match(layer, b, t, *frame) for t, frame in enumerate(seq)] for b, seq in enumerate(frames)
+            ]
+            losses[f"class_{i}"] = self._class_loss(layer["logits"], matches)
+            losses[f"mask_{i}"], losses[f"dice_{i}"] = self._mask_losses(layer["masks"], frames, matches)
+        for name in ("class", "mask", "dice"):
+            losses[name] = sum(losses[f"{name}_{i}"] for i in range(1, len(layers) + 1))
+        track = layers[-1]["track"].float()  # `matches` is now the final layer's
+        losses["contrastive"] = self._contrastive(track, matches)
+        losses["softmax"] = self._softmax(track, matches)
+        cfg = self.cfg
+        losses["total"] = (
+            cfg.class_weight * losses["class"]
+            + cfg.mask_weight * losses["mask"]
+            + cfg.dice_weight * losses["dice"]
+            + cfg.contrastive_weight * losses["contrastive"]
+            + cfg.softmax_weight * losses["softmax"]
+        )
+        return losses
+
+    @staticmethod
+    def _frame(target: dict, device: torch.device, size: tuple[int, int]):
+        """Ground truth on the outputs' device, plus its masks at the prediction's resolution for IoU."""
+        masks, ids = target["masks"].to(device), target["ids"].to(device)
+        small = F.adaptive_avg_pool2d(masks.float(), size) >= 0.5 if len(masks) else masks.new_zeros((0, *size))
+        return masks, ids, small
+
+    def _match(self, layer: dict, b: int, t: int, masks, ids, small) -> FrameMatch:
+        pred = layer["masks"][b, t]
+        queries, gt = self.matcher.match(layer["logits"][b, t], pred, masks)
+        negatives = torch.ones(pred.shape[0], dtype=torch.bool, device=pred.device)
+        negatives[queries] = False
+        if len(small):
+            with torch.no_grad():
+                negatives &= mask_iou(pred > 0, small).max(1).values < self.cfg.negative_iou
+        return FrameMatch(queries, gt, ids[gt], negatives)
+
+    def _class_loss(self, logits: torch.Tensor, matches: list[list[FrameMatch]]) -> torch.Tensor:
+        """Weighted mean cross-entropy: matched -> object (weight 1), negatives -> no-object
+        (no_object_weight), other unmatched queries ignored (their objectness is unclear for unseen objects)."""
+        target = torch.ones(logits.shape[:3], dtype=torch.long, device=logits.device)
+        weight = torch.zeros(logits.shape[:3], device=logits.device)
+        for b, seq in enumerate(matches):
+            for t, m in enumerate(seq):
+                weight[b, t][m.negatives] = self.cfg.no_object_weight
+                target[b, t, m.queries] = 0
+                weight[b, t, m.queries] = 1.0
+        ce = F.cross_entropy(logits.flatten(0, 2).float(), target.flatten(), reduction="none")
+        return (ce * weight.flatten()).sum() / weight.sum()
+
+    def _mask_losses(self, masks: torch.Tensor, frames, matches) -> tuple[torch.Tensor, torch.Tensor]:
+        """BCE and Dice of matched pairs on importance-sampled points, each summed and divided by the match count."""
+        pred, gt = [], []
+        for b, seq in enumerate(matches):
+            for t, m in enumerate(seq):
+                if len(m.queries):
+                    pred.append(masks[b, t, m.queries])
+                    gt.append(frames[b][t][0][m.gt])
+        if not pred:
+            zero = masks.sum() * 0.0
+            return zero, zero
+        pred = torch.cat(pred).float()
+        cfg = self.cfg
+        coords = uncertain_points(pred, cfg.num_points, cfg.oversample_ratio, cfg.importance_sample_ratio)
+        pred_points = point_sample(pred, coords)
+        with torch.no_grad():
+            parts = coords.split([len(g) for g in gt])
+            gt_points = torch.cat([point_sample(g, c) for g, c in zip(gt, parts)])
+        count = len(pred)
+        return sigmoid_bce(pred_points, gt_points).sum() / count, dice(pred_points, gt_points).sum() / count
+
+    def _contrastive(self, track: torch.Tensor, matches) -> torch.Tensor:
+        """Contrastive loss over matched (object id) and negative (background) tokens of the final layer."""
+        queries, labels, sequence, frame = [], [], [], []
+        for b, seq in enumerate(matches):
+            for t, m in enumerate(seq):
+                background = m.negatives.nonzero().squeeze(1)
+                queries += [m.queries, background]
+                labels += [m.ids, torch.full_like(background, -1)]
+                sequence.append(torch.full((len(m.queries) + len(background),), b, device=track.device))
+                frame.append(torch.full_like(sequence[-1], t))
+        sequence, frame = torch.cat(sequence), torch.cat(frame)
+        embeddings = track[sequence, frame, torch.cat(queries)]
+        return contrastive_loss(
+            embeddings, torch.cat(labels), sequence, frame, self.cfg.contrastive_margin, self.cfg.positive_margin
+        )
+
+    def _softmax(self, track: torch.Tensor, matches) -> torch.Tensor:
+        """InfoNCE: a matched token of frame t1 must pick, among all queries of frame t2, the one
+        matched to its object; averaged over every ordered frame pair and shared object."""
+        scale = self.logit_scale.exp().clamp(max=self.cfg.logit_scale_max)
+        logits, targets = [], []
+        for b, seq in enumerate(matches):
+            for t1, m1 in enumerate(seq):
+                for t2, m2 in enumerate(seq):
+                    if t1 == t2:
+                        continue
+                    anchor, target = (m1.ids[:, None] == m2.ids[None, :]).nonzero(as_tuple=True)
+                    if not len(anchor):
+                        continue
+                    sim = scale * track[b, t1, m1.queries[anchor]] @ track[b, t2].T  # [pairs, Q]
+                    # other copies of the same id in t2 are hidden, so each copy is a target on its own
+                    rows = torch.arange(len(m2.ids), device=target.device)
+                    copies = (m2.ids[target][:, None] == m2.ids[None, :]) & (target[:, None] != rows[None, :])
+                    hidden = torch.zeros_like(sim, dtype=torch.bool)
+                    hidden[:, m2.queries] = copies
+                    logits.append(sim.masked_fill(hidden, float("-inf")))
+                    targets.append(m2.queries[target])
+        if not logits:
+            return (track.sum() + scale) * 0.0
+        return F.cross_entropy(torch.cat(logits), torch.cat(targets))

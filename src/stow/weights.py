@@ -1,0 +1,66 @@
+"""Weights files: safetensors with the model configuration in the metadata, so a file alone
+rebuilds its network. Never a pickle: a weights file a user hands in cannot run code."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
+
+from stow.config import ModelConfig
+
+
+def save_weights(path: str | Path, model: torch.nn.Module, cfg: ModelConfig, extra: dict[str, torch.Tensor] | None = None,
+                 info: dict[str, str] | None = None) -> Path:
+    """Write the model's state (plus `extra` tensors) atomically, with `cfg` in the metadata."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
+    tensors.update({k: v.detach().to("cpu").contiguous() for k, v in (extra or {}).items()})
+    metadata = {"format": "stow-weights/1", "model_config": json.dumps(dataclasses.asdict(cfg)), **(info or {})}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        save_file(tensors, tmp, metadata=metadata)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_metadata(path: str | Path) -> dict[str, str]:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"weights file {path} not found")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            metadata = f.metadata() or {}
+    except Exception as e:  # safetensors raises its own error types on foreign files
+        raise ValueError(f"{path} is not a safetensors weights file ({e})") from e
+    if "model_config" not in metadata:
+        raise ValueError(f"{path} has no stow model configuration in its metadata; was it written by stow?")
+    return metadata
+
+
+def load_model(path: str | Path, device: str | torch.device = "cpu"):
+    """Rebuild the network described by a weights file and load its weights (strictly)."""
+    from stow.model.stow import STOW
+
+    metadata = read_metadata(path)
+    cfg = ModelConfig(**json.loads(metadata["model_config"]))
+    cfg.pretrained = False  # the file holds every weight; no ImageNet file needed
+    model = STOW.from_config(cfg)
+    state = load_file(str(path))
+    model_keys = set(model.state_dict())
+    missing = model_keys - set(state)
+    if missing:
+        raise ValueError(f"{path} lacks {len(missing)} weights of its own network, e.g. {sorted(missing)[0]}")
+    model.load_state_dict({k: v for k, v in state.items() if k in model_keys}, strict=True)
+    return model.to(device).eval()

@@ -1,0 +1,69 @@
+"""The associator on hand-made tokens: identities survive reordering, new objects open trajectories,
+the false-alarm threshold decides between the two, and "max" differs from "latest" as documented."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stow.track.associator import Associator, Token
+
+
+def unit(*v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+A, B, C = unit(1, 0, 0), unit(0, 1, 0), unit(0, 0, 1)
+
+
+def frame(t, *embeddings, score=0.9):
+    return [Token(frame=t, score=score, embedding=e) for e in embeddings]
+
+
+def test_identity_kept_through_reordering():
+    assoc = Associator()
+    first = assoc.step(frame(0, A, B, C))
+    assert first == [1, 2, 3]
+    # the same objects, shuffled and slightly changed in appearance
+    second = assoc.step(frame(1, unit(0.1, 0, 1), unit(1, 0.2, 0), unit(0, 1, -0.1)))
+    assert second == [3, 1, 2]
+
+
+def test_new_object_opens_a_trajectory_and_low_scores_are_dropped():
+    assoc = Associator()
+    assoc.step(frame(0, A))
+    tokens = frame(1, B, A) + [Token(frame=1, score=0.5, embedding=C)]
+    assert assoc.step(tokens) == [2, 1, -1]
+    assert [len(t.members) for t in assoc.trajectories] == [2, 1]
+
+
+@pytest.mark.parametrize("delta_match, expected", [(0.2, 1), (0.9, 2)])
+def test_false_alarm_threshold(delta_match, expected):
+    """A token with cosine 0.6 to the only trajectory joins it when delta_match < 0.6, else starts anew."""
+    assoc = Associator(delta_match=delta_match)
+    assoc.step(frame(0, A))
+    assert assoc.step(frame(1, unit(0.6, 0.8, 0))) == [expected]
+
+
+def test_similarity_is_max_over_members_unlike_latest():
+    """Object seen as A, then as B (appearance changed); a third view close to A matches under the
+    paper's max rule but not under the public code's latest-member rule."""
+    drifted = unit(0.5, 1, 0)  # cos(A) = 0.45 > delta_match: joins trajectory 1
+    for rule, expected in (("max", [1]), ("latest", [2])):
+        assoc = Associator(similarity=rule, delta_match=0.3)
+        assoc.step(frame(0, A))
+        assert assoc.step(frame(1, drifted)) == [1]
+        assoc.trajectories[0].members[-1].embedding = B  # the latest member now looks like B
+        assert assoc.step(frame(2, unit(1, 0, 0.05))) == expected
+
+
+def test_two_tokens_never_join_one_trajectory_in_a_frame():
+    assoc = Associator()
+    assoc.step(frame(0, A))
+    assert sorted(assoc.step(frame(1, A, unit(1, 0.05, 0)))) == [1, 2]
+
+
+def test_bad_rule_is_refused():
+    with pytest.raises(ValueError, match="similarity"):
+        Associator(similarity="mean")

@@ -1,0 +1,239 @@
+"""The STOW network: deformable attention against a hand-written sampler, torchvision-compatible
+backbones, RGB-D input, the multi-frame link between frames, and the encode/decode split."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from safetensors.torch import save_file
+
+from stow.config import ModelConfig
+from stow.model import STOW, MSDeformAttn, build_backbone, parameter_groups
+from stow.model.backbone import normalise_images, packaged_mobilenet_weights
+from stow.model.decoder import attention_mask
+from stow.model.msdeform_attn import ms_deform_attn_sample
+
+TINY = dict(pretrained=False, hidden_dim=32, num_queries=6, nheads=2, dim_feedforward=64, dec_layers=3,
+            enc_layers=1, enc_points=2, mask_dim=16, track_dim=8)
+PAPER = dict(backbone="resnet50", pretrained=False, hidden_dim=256, num_queries=100, nheads=8, dim_feedforward=2048,
+             dec_layers=10, enc_layers=6, mask_dim=256, track_dim=256)
+SHAPES = [(5, 7), (3, 4), (2, 1)]  # (H, W) per level; H != W so a swapped normaliser shows
+RESNET50_WEIGHTS = 23_508_032  # torchvision resnet50 (25,557,032) without fc
+MOBILENET_V2_WEIGHTS = 2_223_872  # torchvision mobilenet_v2 (3,504,872) without its classifier
+
+
+def tiny(**overrides) -> STOW:
+    torch.manual_seed(0)
+    return STOW(ModelConfig(**{**TINY, **overrides})).eval()
+
+
+def reference_sample(value, shapes, locations, weights):
+    """Bilinear sampling written out corner by corner: pixel centres at (i + 0.5) / size, zero outside."""
+    batch, _, heads, dh = value.shape
+    queries, levels, points = locations.shape[1], locations.shape[3], locations.shape[4]
+    starts = [sum(h * w for h, w in shapes[:level]) for level in range(levels)]
+    out = torch.zeros(batch, queries, heads, dh, dtype=torch.float64)
+    for n in range(batch):
+        for q in range(queries):
+            for head in range(heads):
+                for level, (h, w) in enumerate(shapes):
+                    for p in range(points):
+                        x = float(locations[n, q, head, level, p, 0]) * w - 0.5
+                        y = float(locations[n, q, head, level, p, 1]) * h - 0.5
+                        x0, y0 = math.floor(x), math.floor(y)
+                        for yi in (y0, y0 + 1):
+                            for xi in (x0, x0 + 1):
+                                if 0 <= xi < w and 0 <= yi < h:
+                                    corner = (1 - abs(x - xi)) * (1 - abs(y - yi))
+                                    weight = float(weights[n, q, head, level, p]) * corner
+                                    out[n, q, head] += weight * value[n, starts[level] + yi * w + xi, head].double()
+    return out.reshape(batch, queries, heads * dh)
+
+
+def level_tensors(shapes):
+    starts = torch.tensor([sum(h * w for h, w in shapes[:i]) for i in range(len(shapes))])
+    return torch.tensor(shapes), starts
+
+
+def test_deformable_sampling_matches_reference():
+    torch.manual_seed(0)
+    s = sum(h * w for h, w in SHAPES)
+    value = torch.randn(2, s, 2, 4)
+    locations = torch.rand(2, 5, 2, 3, 2, 2) * 1.4 - 0.2  # some points fall off the map
+    weights = torch.rand(2, 5, 2, 3, 2)
+    got = ms_deform_attn_sample(value, *level_tensors(SHAPES), locations, weights)
+    torch.testing.assert_close(got, reference_sample(value, SHAPES, locations, weights).float(), atol=1e-5, rtol=1e-5)
+
+
+def test_msdeform_attn_module_matches_reference():
+    torch.manual_seed(1)
+    attn = MSDeformAttn(d_model=16, n_levels=3, n_heads=2, n_points=2)
+    with torch.no_grad():
+        for p in attn.parameters():
+            p.normal_(0, 0.3)  # offsets and weights that depend on the query
+    s = sum(h * w for h, w in SHAPES)
+    query, reference, value_in = torch.randn(2, 5, 16), torch.rand(2, 5, 3, 2), torch.randn(2, s, 16)
+    padding = torch.rand(2, s) < 0.2
+    with torch.no_grad():
+        got = attn(query, reference, value_in, *level_tensors(SHAPES), padding_mask=padding)
+        value = attn.value_proj(value_in).masked_fill(padding[..., None], 0.0).view(2, s, 2, 8)
+        offsets = attn.sampling_offsets(query).view(2, 5, 2, 3, 2, 2)
+        weights = attn.attention_weights(query).view(2, 5, 2, 6).softmax(-1).view(2, 5, 2, 3, 2)
+        size_xy = torch.tensor([[w, h] for h, w in SHAPES], dtype=torch.float32)[:, None, :]
+        locations = reference[:, :, None, :, None, :] + offsets / size_xy
+        expected = attn.output_proj(reference_sample(value, SHAPES, locations, weights).float())
+    torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5)
+
+
+def test_mobilenet_loads_torchvision_imagenet_file_strictly():
+    file = torch.load(packaged_mobilenet_weights(), map_location="cpu", weights_only=True)
+    expected = {k: v for k, v in file.items() if not k.startswith("classifier.") and "num_batches" not in k}
+    net = build_backbone(ModelConfig(backbone="mobilenet_v2", pretrained=True)).eval()
+    state = net.state_dict()
+    assert state.keys() == expected.keys()
+    assert all(torch.equal(state[k], v) for k, v in expected.items())
+    assert sum(v.numel() for k, v in state.items() if "running" not in k) == MOBILENET_V2_WEIGHTS
+    with torch.no_grad():
+        outs = net(torch.rand(1, 3, 48, 64))
+        odd = net(torch.rand(1, 3, 49, 65))
+    assert [tuple(o.shape) for o in outs] == [(1, 24, 12, 16), (1, 32, 6, 8), (1, 96, 3, 4), (1, 1280, 2, 2)]
+    assert [tuple(o.shape[-2:]) for o in odd] == [(13, 17), (7, 9), (4, 5), (2, 3)]  # ceil(size / stride)
+
+
+def test_normalisation_is_imagenet_on_rgb_and_leaves_depth():
+    rgb = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1).expand(1, 3, 4, 5)
+    depth = torch.full((1, 1, 4, 5), 1.25)
+    out = normalise_images(torch.cat([rgb, depth], dim=1))
+    torch.testing.assert_close(out[:, :3], torch.zeros(1, 3, 4, 5))
+    assert torch.equal(out[:, 3:], depth)
+    white = normalise_images(torch.ones(1, 3, 1, 1)).flatten()
+    torch.testing.assert_close(white, (1 - torch.tensor([0.485, 0.456, 0.406])) / torch.tensor([0.229, 0.224, 0.225]))
+
+
+def test_rgbd_depth_weights_start_at_zero_and_depth_is_wired_in():
+    imagenet = torch.load(packaged_mobilenet_weights(), map_location="cpu", weights_only=True)["features.0.0.weight"]
+    first = build_backbone(ModelConfig(pretrained=True, in_channels=4)).features[0][0].weight
+    assert first.shape == (32, 4, 3, 3)
+    assert torch.equal(first[:, :3], imagenet) and not first[:, 3].any()
+
+    model = tiny(in_channels=4)
+    assert not model.backbone.features[0][0].weight[:, 3].any()
+    rgb = torch.rand(1, 2, 3, 48, 64)
+    near, far = torch.full((1, 2, 1, 48, 64), 0.5), torch.rand(1, 2, 1, 48, 64) * 3
+    with torch.no_grad():
+        a = model(torch.cat([rgb, near], dim=2))["layers"][-1]
+        b = model(torch.cat([rgb, far], dim=2))["layers"][-1]
+        assert a["masks"].shape == (1, 2, 6, 12, 16)
+        assert torch.equal(a["logits"], b["logits"])  # depth has no say until it is trained
+        model.backbone.features[0][0].weight[:, 3].normal_()
+        c = model(torch.cat([rgb, far], dim=2))["layers"][-1]
+    assert not torch.allclose(a["logits"], c["logits"])
+
+
+@pytest.mark.parametrize("multi_frame", [True, False])
+def test_multi_frame_attention_is_the_only_link_between_frames(multi_frame):
+    model = tiny(multi_frame=multi_frame)
+    frames = torch.rand(1, 2, 3, 48, 64)
+    changed = frames.clone()
+    changed[:, 1] = torch.rand(3, 48, 64)
+    with torch.no_grad():
+        a, b = model(frames)["layers"], model(changed)["layers"]
+    for key in ("logits", "track", "masks"):
+        assert torch.equal(a[0][key][:, 0], b[0][key][:, 0])  # the learnable queries alone see no other frame
+        assert not torch.equal(a[-1][key][:, 1], b[-1][key][:, 1])
+        assert torch.equal(a[-1][key][:, 0], b[-1][key][:, 0]) != multi_frame
+
+
+def test_output_shapes_unit_tracks_and_every_parameter_learns():
+    model = tiny().train()
+    with torch.no_grad():  # deformable offsets and weights start blind to the query (zero weights), which would
+        for layer in model.pixel_decoder.layers:  # hide the level embedding from the gradient until a first step
+            layer.attn.sampling_offsets.weight.normal_(0, 0.01)
+            layer.attn.attention_weights.weight.normal_(0, 0.01)
+    out = model(torch.rand(2, 3, 3, 38, 50))  # not multiples of 32: masks are ceil(size / 4)
+    layers = out["layers"]
+    assert len(layers) == TINY["dec_layers"] + 1
+    for p in layers:
+        assert p["logits"].shape == (2, 3, 6, 2)
+        assert p["masks"].shape == (2, 3, 6, 10, 13)
+        assert p["track"].shape == (2, 3, 6, 8)
+        torch.testing.assert_close(p["track"].norm(dim=-1), torch.ones(2, 3, 6))
+    assert torch.equal(layers[0]["logits"][:, 0], layers[0]["logits"][:, 2])  # first tokens have seen no image
+    sum(p[k].sum() for p in layers[1:] for k in ("logits", "masks", "track")).backward()
+    idle = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    assert not idle
+
+
+def test_encode_decode_equals_forward():
+    model = tiny()
+    frames = torch.rand(2, 3, 3, 48, 64)
+    with torch.no_grad():
+        full = model(frames)["layers"]
+        batched = model.decode(model.encode(frames.flatten(0, 1)), batch=2, frames=3)["layers"]
+        cached = [model.encode(frames[1, t:t + 1]) for t in range(3)]  # a tracker's per-frame cache
+        online = model.decode(cached)["layers"]
+        with pytest.raises(ValueError, match="batch=4"):
+            model.decode(cached, batch=4)
+    for f, b, o in zip(full, batched, online):
+        for key in f:
+            assert torch.equal(f[key], b[key])
+            torch.testing.assert_close(o[key], f[key][1:2], atol=1e-3, rtol=1e-3)  # per-frame convs round differently
+
+
+def test_attention_mask_blocks_outside_previous_mask_but_never_everything():
+    logits = torch.full((1, 2, 4, 4), -5.0)
+    logits[0, 0, :2, :2] = 5.0  # query 0 covers the top-left quarter; query 1 covers nothing
+    mask = attention_mask(logits, (2, 2), nheads=3)
+    assert mask.shape == (3, 2, 4)
+    assert mask[:, 0].tolist() == [[False, True, True, True]] * 3
+    assert not mask[:, 1].any()
+
+
+def test_paper_config_builds_runs_and_splits_parameters():
+    torch.manual_seed(0)
+    model = STOW.from_config(ModelConfig(**PAPER)).eval()
+    total = sum(p.numel() for p in model.parameters())
+    groups = parameter_groups(model)
+    assert sum(p.numel() for p in groups["backbone"]) == sum(p.numel() for p in model.backbone.parameters())
+    assert len(groups["backbone"]) + len(groups["other"]) == len(list(model.parameters()))
+    assert {id(p) for p in groups["backbone"]}.isdisjoint(id(p) for p in groups["other"])
+    assert 40e6 < total < 60e6, total
+    assert len(model.decoder.blocks) == 10 and len(model.pixel_decoder.layers) == 6
+    with torch.no_grad():
+        layers = model(torch.rand(1, 2, 3, 48, 64))["layers"]
+    assert len(layers) == 11
+    assert layers[-1]["masks"].shape == (1, 2, 100, 12, 16) and layers[-1]["track"].shape == (1, 2, 100, 256)
+
+
+def test_resnet50_pretrained_needs_a_local_file():
+    with pytest.raises(ValueError, match="backbone_weights"):
+        build_backbone(ModelConfig(backbone="resnet50", pretrained=True))
+
+
+@pytest.mark.parametrize("suffix", [".safetensors", ".pth"])
+def test_resnet50_torchvision_state_dict_round_trips_strictly(tmp_path, suffix):
+    source = tiny(backbone="resnet50").backbone
+    state = source.state_dict()
+    for tensor in state.values():
+        tensor.uniform_(0.5, 1.5)  # unlike any fresh init, so only a real load matches
+    assert {"conv1.weight", "bn1.running_var", "layer1.0.downsample.0.weight", "layer1.0.downsample.1.bias",
+            "layer3.5.bn2.weight", "layer4.2.conv3.weight"} <= state.keys()
+    assert sum(v.numel() for k, v in state.items() if "running" not in k) == RESNET50_WEIGHTS
+    path = tmp_path / f"resnet50{suffix}"
+    if suffix == ".safetensors":
+        save_file(state, str(path))
+    else:  # as torchvision writes it: with its classifier and batch counters
+        extra = {"fc.weight": torch.zeros(1000, 2048), "fc.bias": torch.zeros(1000),
+                 "bn1.num_batches_tracked": torch.tensor(0)}
+        torch.save({**state, **extra}, path)
+    loaded = tiny(backbone="resnet50", pretrained=True, backbone_weights=str(path)).backbone
+    assert loaded.state_dict().keys() == state.keys()
+    assert all(torch.equal(v, state[k]) for k, v in loaded.state_dict().items())
+
+    del state["layer3.0.conv1.weight"]
+    incomplete = tmp_path / "incomplete.safetensors"
+    save_file(state, str(incomplete))
+    with pytest.raises(RuntimeError, match="layer3.0.conv1.weight"):
+        build_backbone(ModelConfig(backbone="resnet50", pretrained=True, backbone_weights=str(incomplete)))

@@ -1,0 +1,93 @@
+"""Real training steps on tiny generated data: every loss term falls, a killed run resumes from its
+checkpoint, and two CPU processes train together under torchrun (gloo)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from stow.config import load_config
+from stow.train.loop import STATE, lr_factor, train
+from stow.weights import load_model
+
+TINY_MODEL = [
+    "model.pretrained=false", "model.hidden_dim=32", "model.num_queries=8", "model.nheads=2",
+    "model.dim_feedforward=64", "model.dec_layers=2", "model.mask_dim=16", "model.track_dim=16",
+    "loss.num_points=256", "train.size=[64,48]", "train.frames=3", "train.log_every=1",
+]
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_short_run_lowers_every_loss_term(tabletop_dir, tmp_path):
+    cfg = load_config(None, TINY_MODEL + [
+        f"train.data={tabletop_dir}", f"train.out={tmp_path}", "train.iterations=80", "train.lr=1e-3",
+        "train.warmup_iters=5", "train.lr_steps=[1000]", "train.clip_grad_norm=1.0", "train.colour_jitter=0",
+        "train.rotation_degrees=0", "train.checkpoint_every=1000", f"train.val_data={tabletop_dir}", "train.eval_every=40",
+    ])
+    weights = train(cfg, progress=False)
+    rows = _rows(tmp_path / "log.csv")
+    assert [int(r["iteration"]) for r in rows] == list(range(1, 81))
+    for term in ("class", "mask", "dice", "contrastive", "softmax", "total"):
+        first = sum(float(r[term]) for r in rows[:15]) / 15
+        last = sum(float(r[term]) for r in rows[-15:]) / 15
+        assert last < first, f"{term}: {first:.4f} -> {last:.4f}"
+    assert len(_rows(tmp_path / "val.csv")) == 2
+    model = load_model(weights)
+    assert model.cfg.hidden_dim == 32 and not model.training
+
+
+def test_lr_schedule_warms_up_then_steps():
+    cfg = load_config(None, ["train.warmup_iters=10", "train.warmup_factor=0.1", "train.lr_steps=[20,30]"]).train
+    assert lr_factor(0, cfg) == pytest.approx(0.1)
+    assert lr_factor(5, cfg) == pytest.approx(0.55)
+    assert lr_factor(15, cfg) == 1.0 and lr_factor(25, cfg) == pytest.approx(0.1) and lr_factor(35, cfg) == pytest.approx(0.01)
+
+
+def _stow_train(*args, env=None):
+    return subprocess.Popen([sys.executable, "-m", "stow.cli", "train", "--quiet", *args],
+                            stderr=subprocess.PIPE, env=env)
+
+
+def test_killed_run_resumes_from_its_checkpoint(tabletop_dir, tmp_path):
+    args = [*TINY_MODEL, f"train.data={tabletop_dir}", f"train.out={tmp_path}", "train.iterations=400",
+            "train.checkpoint_every=5"]
+    proc = _stow_train(*args)
+    deadline = time.time() + 120
+    while not (tmp_path / STATE).exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.1)
+    time.sleep(0.5)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    saved = torch.load(tmp_path / STATE, weights_only=True)["iteration"]
+    assert saved % 5 == 0 and saved < 400
+    logged = len(_rows(tmp_path / "log.csv"))
+    short = [a if not a.startswith("train.iterations=") else f"train.iterations={saved + 3}" for a in args]
+    refused = _stow_train(*short)
+    assert refused.wait() == 1 and b"--resume" in refused.stderr.read()
+    resumed = _stow_train("--resume", *short)
+    assert resumed.wait() == 0, resumed.stderr.read().decode()
+    iterations = [int(r["iteration"]) for r in _rows(tmp_path / "log.csv")]
+    assert iterations[logged:] == [saved + 1, saved + 2, saved + 3]  # continues after the checkpoint
+    assert (tmp_path / "weights.safetensors").is_file()
+
+
+def test_two_cpu_processes_train_with_ddp(tabletop_dir, tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "stow.cli", "train", "--quiet", *TINY_MODEL, f"train.data={tabletop_dir}", f"train.out={tmp_path}",
+           "train.iterations=3"]
+    result = subprocess.run(cmd, env=env, capture_output=True, timeout=240)
+    assert result.returncode == 0, result.stderr.decode()[-2000:]
+    assert [int(r["iteration"]) for r in _rows(tmp_path / "log.csv")] == [1, 2, 3]  # rank 0 alone logs
+    assert load_model(tmp_path / "weights.safetensors").cfg.num_queries == 8
