@@ -1,4 +1,7 @@
-# The CPU default: MobileNetV2 backbone, small transformer; trains on a laptop.
+# The CPU default: MobileNetV2 backbone, small transformer; trains on a laptop (about 0.7 s per
+# iteration on 2 cores, docs/benchmarks.md). The shipped weights came from this file after:
+#   stow generate --scene tabletop --split train --sequences 60 --seed 0 --out data/tabletop-train
+#   stow generate --scene tabletop --split test --sequences 12 --seed 0 --out data/tabletop-test
 model:
   backbone: mobilenet_v2
   hidden_dim: 128
@@ -20,10 +23,10 @@ train:
   size: [320, 240]
   frames: 4
   batch_size: 1
-  iterations: 3000
+  iterations: 5000
   lr: 1.0e-4
   warmup_iters: 100
-  lr_steps: [2600]
+  lr_steps: [4400]
   clip_grad_norm: 1.0
   checkpoint_every: 100
   eval_every: 500
