@@ -23,10 +23,10 @@ train:
   size: [320, 240]
   frames: 4
   batch_size: 1
-  iterations: 5000
+  iterations: 4000
   lr: 1.0e-4
   warmup_iters: 100
-  lr_steps: [4400]
+  lr_steps: [3500]
   clip_grad_norm: 1.0
   checkpoint_every: 100
   eval_every: 500

@@ -20,7 +20,7 @@ train:
   data: data/shelf-train
   val_data: data/shelf-test
   out: runs/paper-shelf
-  size: [341, 256]  # short side 256, as the public code
+  size: [341, 256]  # short side 256 as the public code, for 4:3 frames
   frames: 2
   batch_size: 32
   iterations: 16000

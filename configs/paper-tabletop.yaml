@@ -20,7 +20,7 @@ train:
   data: data/tabletop-train
   val_data: data/tabletop-test
   out: runs/paper-tabletop
-  size: [683, 512]  # short side 512, as the public code
+  size: [683, 512]  # short side 512 as the public code, for 4:3 frames
   frames: 4
   batch_size: 8
   iterations: 16000

@@ -7,10 +7,11 @@ import shutil
 
 import cv2
 import numpy as np
+import pytest
 
 from stow.data import ytvis
 from stow.data.check import check_dataset
-from stow.sim.generate import GenerateConfig, generate, merge
+from stow.sim.generate import GenerateConfig, generate, merge, sequence_rng
 
 from conftest import TINY
 
@@ -62,18 +63,40 @@ def test_frames_are_rgb_and_metric_depth(tabletop_dir):
     assert abs(np.median(centre[centre > 0]) / 1000.0 - np.linalg.norm(eye)) < 0.25
 
 
+def _assert_same_files(a, b):
+    """Every file (frames, sequence records, dataset.json, annotations.json) has the same bytes."""
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    assert len(files) == 2 + 2 * (1 + 2 * 6)  # two sequences of six rgb and six depth frames each
+    for name in files:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
 def test_same_arguments_same_bytes_any_workers_or_shards(tmp_path, tabletop_dir):
     cfg = GenerateConfig(scene="tabletop", split="train", sequences=2, frames=6, seed=3, **TINY)
     generate(cfg, tmp_path / "again", workers=2, progress=False)
-    assert (tmp_path / "again/annotations.json").read_bytes() == (tabletop_dir / "annotations.json").read_bytes()
-    for name in ("videos/00001/rgb/00005.png", "videos/00001/depth/00005.png"):
-        assert (tmp_path / "again" / name).read_bytes() == (tabletop_dir / name).read_bytes()
+    _assert_same_files(tmp_path / "again", tabletop_dir)
     for i in range(2):
         generate(cfg, tmp_path / f"shard{i}", shard=(i, 2), progress=False)
     merge(tmp_path / "merged", [tmp_path / "shard0", tmp_path / "shard1"])
-    assert (tmp_path / "merged/annotations.json").read_bytes() == (tabletop_dir / "annotations.json").read_bytes()
+    _assert_same_files(tmp_path / "merged", tabletop_dir)
     shard0 = ytvis.load(tmp_path / "shard0/annotations.json")
     assert [v["id"] for v in shard0["videos"]] == [1]
+
+
+def test_retries_draw_fresh_streams_and_attempt_zero_keeps_the_old_ones():
+    cfg = GenerateConfig(scene="shelf", split="test", seed=3)
+    draws = {(stream, attempt): sequence_rng(cfg, 4, stream, attempt).random() for stream in (0, 1) for attempt in (0, 1, 2)}
+    assert draws[0, 0] == np.random.default_rng([3, 1, 1, 4]).random()  # the seeds of existing datasets
+    assert draws[1, 0] == np.random.default_rng([3, 1, 1, 4, 1]).random()
+    assert len(set(draws.values())) == len(draws)
+
+
+def test_tall_narrow_frames(tmp_path):
+    generate(GenerateConfig(scene="tabletop", sequences=1, frames=2, width=80, height=240), tmp_path, progress=False)
+    video = ytvis.load(tmp_path / "annotations.json")["videos"][0]
+    for name in video["file_names"]:
+        assert cv2.imread(str(tmp_path / name)).shape == (240, 80, 3)
 
 
 def test_other_seed_other_data(tmp_path, tabletop_dir):
@@ -93,6 +116,15 @@ def test_merge_refuses_incomplete_shards(tmp_path):
         assert "lack 1 sequences" in str(e)
     else:
         raise AssertionError("merging half a dataset must fail")
+
+
+def test_merge_names_the_folder_made_with_other_arguments(tmp_path):
+    for i, frames in ((0, 2), (1, 3)):
+        cfg = GenerateConfig(scene="shelf", split="train", sequences=2, frames=frames, **TINY)
+        generate(cfg, tmp_path / f"shard{i}", shard=(i, 2), progress=False)
+    with pytest.raises(ValueError, match="different arguments") as error:
+        merge(tmp_path / "merged", [tmp_path / "shard0", tmp_path / "shard1"])
+    assert str(error.value).startswith(str(tmp_path / "shard1"))
 
 
 def test_rerun_with_other_arguments_is_refused(tmp_path):

@@ -132,15 +132,15 @@ def _d(degrees: float) -> float:
     return (1 - math.cos(math.radians(degrees))) / 2
 
 
-@pytest.mark.parametrize("positive_margin", [0.0, 0.1])
-def test_contrastive_loss_by_hand(positive_margin):
+@pytest.mark.parametrize("positive_margin, squared", [(0.0, False), (0.1, False), (0.0, True), (0.1, True)])
+def test_contrastive_loss_by_hand(positive_margin, squared):
     logits, masks, track, targets, _ = _two_frame_case()
-    cfg = LossConfig(positive_margin=positive_margin)
+    cfg = LossConfig(positive_margin=positive_margin, squared_negatives=squared)
     out = STOWCriterion(cfg)(_outputs(logits, masks, track), targets)
     # positives: 7-7 at 60 deg, 9-9 at 30 deg (below a 0.1 margin); negatives: 7-9 at 120 (not hard),
     # 9-7 at 30, bg-9 at 60, bg-7 at 120 (not hard); the ignored query takes no part
     positives = [_d(d) ** 2 for d in (60, 30) if _d(d) > positive_margin]
-    negatives = [(0.5 - _d(d)) ** 2 for d in (30, 60)]
+    negatives = [(0.5 - _d(d)) ** (2 if squared else 1) for d in (30, 60)]
     expected = sum(positives) / len(positives) + sum(negatives) / len(negatives)
     assert out["contrastive"].item() == pytest.approx(expected, rel=1e-5)
 

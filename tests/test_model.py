@@ -10,7 +10,7 @@ import torch
 from safetensors.torch import save_file
 
 from stow.config import ModelConfig
-from stow.model import STOW, MSDeformAttn, build_backbone, parameter_groups
+from stow.model import STOW, MSDeformAttn, build_backbone
 from stow.model.backbone import normalise_images, packaged_mobilenet_weights
 from stow.model.decoder import attention_mask
 from stow.model.msdeform_attn import ms_deform_attn_sample
@@ -191,14 +191,10 @@ def test_attention_mask_blocks_outside_previous_mask_but_never_everything():
     assert not mask[:, 1].any()
 
 
-def test_paper_config_builds_runs_and_splits_parameters():
+def test_paper_config_builds_and_runs():
     torch.manual_seed(0)
     model = STOW.from_config(ModelConfig(**PAPER)).eval()
     total = sum(p.numel() for p in model.parameters())
-    groups = parameter_groups(model)
-    assert sum(p.numel() for p in groups["backbone"]) == sum(p.numel() for p in model.backbone.parameters())
-    assert len(groups["backbone"]) + len(groups["other"]) == len(list(model.parameters()))
-    assert {id(p) for p in groups["backbone"]}.isdisjoint(id(p) for p in groups["other"])
     assert 40e6 < total < 60e6, total
     assert len(model.decoder.blocks) == 10 and len(model.pixel_decoder.layers) == 6
     with torch.no_grad():

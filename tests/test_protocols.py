@@ -3,23 +3,28 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import mujoco
 import numpy as np
+import pytest
 
 from stow.data import ytvis
 from stow.sim.assets import object_pool
-from stow.sim.generate import GenerateConfig, generate
-from stow.sim.physics import Physics
-from stow.sim.protocols import MAX_PENETRATION, EventRates, ShelfBin, Tabletop
+from stow.sim.generate import SHELF_KIND_WEIGHT, GenerateConfig, generate
+from stow.sim.physics import Physics, matrix_from_quat
+from stow.sim.protocols import MAX_PENETRATION, EventRates, ShelfBin, Tabletop, place_occluder
+from stow.sim.render import Camera
 from stow.sim.world import build_model, sample_room
 
 
-def _world(scene, count, seed):
+def _world(scene, count, seed, split="train"):
+    """A world drawn as `generate` draws one: shelf bins get mostly boxes."""
     rng = np.random.default_rng(seed)
     room = sample_room(scene, rng)
-    pool = object_pool("train")
-    chosen = [pool[k] for k in rng.choice(len(pool), size=count, replace=False)]
+    pool = object_pool(split)
+    weights = np.array([SHELF_KIND_WEIGHT[a.kind] if scene == "shelf" else 1.0 for a in pool])
+    chosen = [pool[k] for k in rng.choice(len(pool), size=count, replace=False, p=weights / weights.sum())]
     return Physics(build_model(room, chosen, rng, 64, 48)), room, chosen, rng
 
 
@@ -54,17 +59,56 @@ def test_tabletop_scenes_settle_without_interpenetration():
 def test_shelf_starts_nearly_full_and_keeps_books_upright():
     physics, room, chosen, rng = _world("shelf", 16, seed=2)
     protocol = ShelfBin(physics, room, rng, EventRates(remove=0.0))
-    frames = list(protocol.frames(6))
-    first = frames[0]
-    assert len(first.added) >= max(2, protocol.capacity - 1) or not protocol.unused
-    assert all(not f.removed for f in frames)
-    width, depth, height = room.bin_size
-    for i in np.flatnonzero(physics.active):
-        pos, quat = physics.pose(i)
-        half = physics.world_half_extents(i, quat)
-        assert -width / 2 - 0.005 < pos[0] < width / 2 + 0.005 and 0 < pos[1] < depth
+    frames = protocol.frames(6)
+    first = next(frames)
+    assert len(first.added) == max(3, protocol.capacity - 1)  # this bin has room for that many
+    for i in first.added:
+        _, quat = physics.pose(i)
+        shortest = matrix_from_quat(quat)[:, np.argmin(physics.half_extents[i])]
+        assert abs(shortest[0]) > 0.7, "books stand with their shortest side along the row; they may lean"
+    assert physics.max_penetration() <= MAX_PENETRATION
+    for events in frames:
+        assert not events.removed
         assert physics.max_penetration() <= MAX_PENETRATION
+    width, depth, _ = room.bin_size
+    for i in np.flatnonzero(physics.active):
+        pos, _ = physics.pose(i)
+        assert -width / 2 - 0.005 < pos[0] < width / 2 + 0.005 and 0 < pos[1] < depth
     assert int(physics.active.sum()) <= protocol.capacity <= 5 and len(protocol.stowed) == int(physics.active.sum())
+
+
+def test_shelf_tries_every_candidate_until_one_fits():
+    # in these worlds the first, thickness-matched candidate does not fit at some point: in the first
+    # frame of the first one, for the later insertion in the second
+    for seed in (2, 0):
+        physics, room, _, rng = _world("shelf", 16, seed, split="test")
+        protocol = ShelfBin(physics, room, rng, EventRates(insert=1.0, remove=0.0))
+        frames = protocol.frames(4)
+        assert len(next(frames).added) == max(3, protocol.capacity - 1)
+        list(frames)
+        assert len(protocol.stowed) == protocol.capacity
+
+
+def test_shelf_without_a_fitting_object_says_so():
+    physics, room, _, rng = _world("shelf", 4, seed=0)
+    tiny_bin = dataclasses.replace(room, bin_size=(0.05, 0.05, 0.05))
+    with pytest.raises(ValueError, match="fits its shelf bin"):
+        next(ShelfBin(physics, tiny_bin, rng, EventRates()).frames(2))
+
+
+def test_visible_fractions_leave_the_occluder_in_place():
+    physics, room, chosen, rng = _world("tabletop", 3, seed=1)
+    protocol = Tabletop(physics, room, [a.kind for a in chosen], rng, EventRates())
+    next(protocol.frames(3))
+    place_occluder(physics, room, rng)
+    body = physics.model.body("occluder").id
+    pose = physics.data.xpos[body].copy(), physics.data.xquat[body].copy()
+    camera = Camera(physics, 64, 48)
+    try:
+        camera.visible_fractions()
+    finally:
+        camera.close()
+    assert np.array_equal(physics.data.xpos[body], pose[0]) and np.array_equal(physics.data.xquat[body], pose[1])
 
 
 def test_removals_and_occluder_can_be_forced_and_switched_off(tmp_path):

@@ -12,7 +12,7 @@ from stow.cli import main
 from stow.config import load_config
 from stow.data import ytvis
 from stow.model.stow import STOW
-from stow.track.run import read_rgb
+from stow.data.images import read_rgb
 from stow.track.tracker import Tracker, TrackingSession
 from stow.weights import load_model, save_weights
 

@@ -11,10 +11,12 @@ import sys
 import time
 
 import pytest
-import torch
 
 from stow.config import load_config
-from stow.train.loop import STATE, lr_factor, train
+from stow.config import Config
+from stow.model.stow import STOW
+from stow.train.loop import _optimizer, checkpoint_iteration, lr_factor, train
+from stow.train.losses import STOWCriterion
 from stow.weights import load_model
 
 TINY_MODEL = [
@@ -64,22 +66,38 @@ def test_killed_run_resumes_from_its_checkpoint(tabletop_dir, tmp_path):
             "train.checkpoint_every=5"]
     proc = _stow_train(*args)
     deadline = time.time() + 120
-    while not (tmp_path / STATE).exists() and proc.poll() is None and time.time() < deadline:
+    while checkpoint_iteration(tmp_path) is None and proc.poll() is None and time.time() < deadline:
         time.sleep(0.1)
     time.sleep(0.5)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    saved = torch.load(tmp_path / STATE, weights_only=True)["iteration"]
+    saved = checkpoint_iteration(tmp_path)
     assert saved % 5 == 0 and saved < 400
-    logged = len(_rows(tmp_path / "log.csv"))
+    assert len(list((tmp_path / "checkpoints").glob("*.safetensors"))) == 1  # older checkpoints are removed
     short = [a if not a.startswith("train.iterations=") else f"train.iterations={saved + 3}" for a in args]
     refused = _stow_train(*short)
     assert refused.wait() == 1 and b"--resume" in refused.stderr.read()
     resumed = _stow_train("--resume", *short)
     assert resumed.wait() == 0, resumed.stderr.read().decode()
     iterations = [int(r["iteration"]) for r in _rows(tmp_path / "log.csv")]
-    assert iterations[logged:] == [saved + 1, saved + 2, saved + 3]  # continues after the checkpoint
+    assert iterations == list(range(1, saved + 4))  # rows past the checkpoint were redone, not repeated
     assert (tmp_path / "weights.safetensors").is_file()
+
+
+def test_optimizer_groups_follow_the_recipe():
+    cfg = Config()
+    cfg.model.pretrained = False
+    model, criterion = STOW.from_config(cfg.model), STOWCriterion(cfg.loss)
+    optimizer = _optimizer(model, criterion, cfg.train)
+    def group_of(p):
+        return next(g for g in optimizer.param_groups if any(q is p for q in g["params"]))
+    assert group_of(criterion.logit_scale)["weight_decay"] == 0.0
+    assert group_of(model.decoder.query_feat.weight)["weight_decay"] == 0.0
+    conv = next(p for n, p in model.backbone.named_parameters() if p.ndim == 4)
+    assert group_of(conv)["lr"] == cfg.train.lr * cfg.train.backbone_lr_factor and group_of(conv)["weight_decay"] == 0.05
+    head = model.decoder.heads.track_embed[0].weight
+    assert group_of(head)["lr"] == cfg.train.lr and group_of(head)["weight_decay"] == 0.05
+    assert sum(len(g["params"]) for g in optimizer.param_groups) == len(list(model.parameters())) + 1
 
 
 def test_two_cpu_processes_train_with_ddp(tabletop_dir, tmp_path):

@@ -106,7 +106,7 @@ def cmd_merge(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    """Until the model exists: make a small dataset of each scene, check it and draw it."""
+    """Make a small dataset of each scene, check it and draw it."""
     from stow.data import ytvis
     from stow.data.check import check_dataset
     from stow.sim.generate import GenerateConfig, generate
@@ -127,12 +127,12 @@ def cmd_train(args) -> int:
     from stow.config import load_config
     from stow.train.loop import train
 
-    overrides = list(args.overrides)
-    if args.data:
-        overrides.append(f"train.data={args.data}")
+    cfg = load_config(args.config, args.overrides)
+    if args.data:  # paths are taken as given, not parsed as YAML
+        cfg.train.data = args.data
     if args.out:
-        overrides.append(f"train.out={args.out}")
-    weights = train(load_config(args.config, overrides), resume=args.resume, progress=not args.quiet)
+        cfg.train.out = args.out
+    weights = train(cfg, resume=args.resume, progress=not args.quiet)
     print(f"wrote {weights}")
     return 0
 

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from stow.data import ytvis
+from stow.data.images import read_rgb
 
 
 def colour_of(track_id: int) -> tuple[int, int, int]:
@@ -63,10 +64,7 @@ def contact_sheet(dataset_dir: Path, annotations: dict, video_index: int = 0, co
     local = {a["id"]: k + 1 for k, a in enumerate(sorted(tracks, key=lambda a: a["id"]))}
     tiles = []
     for t, name in enumerate(video["file_names"]):
-        bgr = cv2.imread(str(Path(dataset_dir) / name), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise ValueError(f"cannot read frame {Path(dataset_dir) / name}")
-        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        rgb = read_rgb(Path(dataset_dir) / name)
         masks = {local[a["id"]]: ytvis.decode_mask(a["segmentations"][t]) for a in tracks if a["segmentations"][t]}
         tile = overlay(rgb, masks)
         if with_rgb:

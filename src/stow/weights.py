@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import torch
@@ -14,25 +12,16 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 from stow.config import ModelConfig
+from stow.fileio import atomic_write
 
 
 def save_weights(path: str | Path, model: torch.nn.Module, cfg: ModelConfig, extra: dict[str, torch.Tensor] | None = None,
                  info: dict[str, str] | None = None) -> Path:
     """Write the model's state (plus `extra` tensors) atomically, with `cfg` in the metadata."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
     tensors.update({k: v.detach().to("cpu").contiguous() for k, v in (extra or {}).items()})
     metadata = {"format": "stow-weights/1", "model_config": json.dumps(dataclasses.asdict(cfg)), **(info or {})}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save_file(tensors, tmp, metadata=metadata)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata=metadata))
 
 
 def read_metadata(path: str | Path) -> dict[str, str]:
@@ -54,7 +43,10 @@ def load_model(path: str | Path, device: str | torch.device = "cpu"):
     from stow.model.stow import STOW
 
     metadata = read_metadata(path)
-    cfg = ModelConfig(**json.loads(metadata["model_config"]))
+    try:
+        cfg = ModelConfig(**json.loads(metadata["model_config"]))
+    except TypeError as e:
+        raise ValueError(f"{path} describes a network this version of stow cannot build ({e})") from e
     cfg.pretrained = False  # the file holds every weight; no ImageNet file needed
     model = STOW.from_config(cfg)
     state = load_file(str(path))

@@ -102,9 +102,11 @@ def check_dataset(root: Path, annotations: Path | None = None, read_images: bool
         _require(isinstance(segs, list) and len(segs) == v["length"],
                  f"{path}: annotation {aid} has {len(segs) if isinstance(segs, list) else 'no'} segmentations "
                  f"for the {v['length']} frames of video {v['id']}")
-        for key in ("areas", "bboxes"):
-            _require(a.get(key) is None or len(a[key]) == v["length"],
-                     f"{path}: annotation {aid} has {len(a[key])} {key} for the {v['length']} frames of video {v['id']}")
+        for key in ("areas", "bboxes"):  # optional in YouTube-VIS; when present, one per frame
+            values = a.get(key)
+            _require(values is None or (isinstance(values, list) and len(values) == v["length"]),
+                     f"{path}: annotation {aid} has {len(values) if isinstance(values, list) else 'no list of'} {key} "
+                     f"for the {v['length']} frames of video {v['id']}")
         present = []
         for t, rle in enumerate(segs):
             if rle is None:

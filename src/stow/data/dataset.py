@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from stow.data import ytvis
+from stow.data.images import network_depth, network_rgb, read_depth, read_rgb
 
 MIN_MASK_PIXELS = 4  # masks shrunk below this by resizing or rotation are dropped
 
@@ -39,9 +40,10 @@ def _rotate(image: np.ndarray, angle: float, interpolation: int) -> np.ndarray:
 
 
 class SequenceDataset(torch.utils.data.Dataset):
-    """One item per video; each access samples `frames` frames of it (sorted, without repeats when it
-    has enough). With `augment`, each frame gets its own colour jitter and rotation, since the frames
-    of a discrete sequence are separate snapshots."""
+    """One item per video; an access samples `frames` frames of it (sorted, without repeats when it
+    has enough). With `augment`, every access draws anew and each frame gets its own colour jitter
+    and rotation, since the frames of a discrete sequence are separate snapshots; without it, a
+    video always gives the same frames."""
 
     def __init__(self, root: str | Path, frames: int, size: tuple[int, int], augment: bool = False,
                  colour_jitter: float = 0.3, rotation_degrees: float = 10.0, depth: bool = False, seed: int = 0):
@@ -55,6 +57,8 @@ class SequenceDataset(torch.utils.data.Dataset):
             raise ValueError(f"{path} holds no videos")
         self.tracks = {v["id"]: [] for v in self.videos}
         for a in data["annotations"]:
+            if a.get("video_id") not in self.tracks:
+                raise ValueError(f"{path}: annotation {a.get('id')} refers to video {a.get('video_id')!r}, which is not listed")
             self.tracks[a["video_id"]].append(a)
         if depth and any("depth_file_names" not in v for v in self.videos):
             raise ValueError(f"{path}: depth was asked for, but some videos have no depth_file_names")
@@ -74,16 +78,10 @@ class SequenceDataset(torch.utils.data.Dataset):
     def load_frame(self, video: dict, t: int, rng: np.random.Generator | None):
         """(image [C, H, W] float32, masks [n, H, W] bool, ids [n]) of frame t, resized and augmented."""
         width, height = self.size
-        bgr = cv2.imread(str(self.root / video["file_names"][t]), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise ValueError(f"cannot read {self.root / video['file_names'][t]}")
-        rgb = cv2.resize(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), (width, height), interpolation=cv2.INTER_AREA)
-        channels = [rgb.astype(np.float32) / 255.0]
+        channels = [network_rgb(read_rgb(self.root / video["file_names"][t]), self.size)]
         if self.depth:
-            raw = cv2.imread(str(self.root / video["depth_file_names"][t]), cv2.IMREAD_UNCHANGED)
-            depth = cv2.resize(raw.astype(np.float32) * video.get("depth_scale", 0.001), (width, height),
-                               interpolation=cv2.INTER_NEAREST)
-            channels.append(depth[..., None])
+            depth = read_depth(self.root / video["depth_file_names"][t], video.get("depth_scale", 0.001))
+            channels.append(network_depth(depth, self.size)[..., None])
         masks, ids = [], []
         for track in self.tracks[video["id"]]:
             seg = track["segmentations"][t]
@@ -104,8 +102,11 @@ class SequenceDataset(torch.utils.data.Dataset):
         return np.ascontiguousarray(image, dtype=np.float32), mask_array, np.array([ids[k] for k in keep], dtype=np.int64)
 
     def __getitem__(self, index: int) -> dict:
-        self.draws += 1
-        rng = np.random.default_rng([self.seed, index, self.draws, torch.initial_seed() % 2**32])
+        if self.augment:  # a fresh draw each time
+            self.draws += 1
+            rng = np.random.default_rng([self.seed, index, self.draws, torch.initial_seed() % 2**32])
+        else:  # evaluation: the same frames of a video every time
+            rng = np.random.default_rng([self.seed, index])
         video = self.videos[index]
         indices = self.frame_indices(video["length"], rng)
         images, targets = [], []

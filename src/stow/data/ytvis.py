@@ -11,12 +11,12 @@ Schema (the one MinVIS, VITA, Mask2Former-video and STOW read), with stow's extr
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from pycocotools import mask as mask_utils
+
+from stow.fileio import atomic_write_text
 
 CATEGORIES = [{"id": 1, "name": "object", "supercategory": "object"}]
 
@@ -37,22 +37,14 @@ def decode_mask(rle: dict) -> np.ndarray:
 
 
 def mask_area_and_box(rle: dict) -> tuple[int, list[float]]:
+    """Area (pixels) and [x, y, w, h] box of a compressed RLE as `encode_mask` writes it."""
     encoded = {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
     return int(mask_utils.area(encoded)), [float(v) for v in mask_utils.toBbox(encoded)]
 
 
-def write_json_atomic(path: Path, payload) -> None:
+def write_json_atomic(path: Path, payload) -> Path:
     """Write JSON so that readers see the old file or the new one, never half of one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(payload, f, separators=(",", ":"))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    return atomic_write_text(path, json.dumps(payload, separators=(",", ":")))
 
 
 def dataset_file(videos: list[dict], annotations: list[dict], info: dict) -> dict:

@@ -2,6 +2,6 @@
 
 from stow.model.backbone import build_backbone
 from stow.model.msdeform_attn import MSDeformAttn
-from stow.model.stow import STOW, FrameFeatures, parameter_groups
+from stow.model.stow import STOW, FrameFeatures
 
-__all__ = ["STOW", "FrameFeatures", "MSDeformAttn", "build_backbone", "parameter_groups"]
+__all__ = ["STOW", "FrameFeatures", "MSDeformAttn", "build_backbone"]

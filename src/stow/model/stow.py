@@ -77,11 +77,3 @@ class STOW(nn.Module):
         b, t = frames.shape[:2]
         return self.decode(self.encode(frames.flatten(0, 1)), batch=b, frames=t)
 
-
-def parameter_groups(model: STOW) -> dict[str, list[nn.Parameter]]:
-    """Trainable parameters split as {"backbone": ..., "other": ...}: the backbone gets a lower learning rate."""
-    groups = {"backbone": [], "other": []}
-    for name, p in model.named_parameters():
-        if p.requires_grad:
-            groups["backbone" if name.startswith("backbone.") else "other"].append(p)
-    return groups

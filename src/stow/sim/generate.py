@@ -30,7 +30,7 @@ from tqdm import tqdm
 from stow.data import ytvis
 from stow.sim.assets import SPLITS, object_pool
 from stow.sim.physics import Physics
-from stow.sim.protocols import EventRates, ShelfBin, Tabletop
+from stow.sim.protocols import EventRates, SettleError, ShelfBin, Tabletop
 from stow.sim.render import Camera
 from stow.sim.world import build_model, camera_frame, sample_room
 
@@ -38,6 +38,7 @@ SCENES = ("tabletop", "shelf")
 FORMAT = "stow-ytvis/1"
 SHELF_KIND_WEIGHT = {"box": 3.0, "bottle": 1.0, "can": 0.7, "pouch": 0.5, "tube": 0.5}  # warehouse bins hold mostly boxes
 OCCLUDED_BELOW = 0.5  # an object with less than half of its silhouette visible is "occluded"
+ATTEMPTS = 3  # draws of a sequence whose scene cannot be settled, before giving up
 
 
 @dataclass(frozen=True)
@@ -77,8 +78,11 @@ class GenerateConfig:
         return cls(**d)
 
 
-def sequence_rng(cfg: GenerateConfig, index: int) -> np.random.Generator:
-    return np.random.default_rng([cfg.seed, SCENES.index(cfg.scene), SPLITS.index(cfg.split), index])
+def sequence_rng(cfg: GenerateConfig, index: int, stream: int = 0, attempt: int = 0) -> np.random.Generator:
+    """Random stream `stream` (0: scene, 1: depth noise) of sequence `index`. Retries (attempt > 0) get
+    fresh streams; attempt 0 keeps the original seeds, so existing datasets stay byte-identical."""
+    key = [cfg.seed, SCENES.index(cfg.scene), SPLITS.index(cfg.split), index, stream, attempt]
+    return np.random.default_rng(key[: 6 if attempt else 5 if stream else 4])
 
 
 @functools.lru_cache(maxsize=4)
@@ -99,10 +103,31 @@ def _round(values, digits: int = 5) -> list[float]:
     return [round(float(v), digits) for v in np.ravel(values)]
 
 
+def _write_png(path: Path, image: np.ndarray) -> None:
+    """cv2.imwrite reports a failed write (full disk, lost folder) only by returning False."""
+    if not cv2.imwrite(str(path), image):
+        raise OSError(f"could not write {path}")
+
+
 def make_sequence(cfg: GenerateConfig, index: int, out: Path) -> int:
-    """Simulate, render and write sequence `index` into out/videos/NNNNN; returns its frame count."""
-    rng = sequence_rng(cfg, index)
-    noise_rng = np.random.default_rng([cfg.seed, SCENES.index(cfg.scene), SPLITS.index(cfg.split), index, 1])
+    """Simulate, render and write sequence `index` into out/videos/NNNNN; returns its frame count.
+
+    A scene that cannot be settled is drawn again from derived streams, so one bad draw does not
+    block a dataset, and every run still makes the same bytes."""
+    error = None
+    for attempt in range(ATTEMPTS):
+        try:
+            return _make_sequence(cfg, index, out, attempt)
+        except SettleError as e:
+            error = e
+    raise RuntimeError(
+        f"sequence {index} of --seed {cfg.seed} ({cfg.scene}/{cfg.split}) failed in all {ATTEMPTS} attempts: {error}"
+    ) from error
+
+
+def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> int:
+    rng = sequence_rng(cfg, index, attempt=attempt)
+    noise_rng = sequence_rng(cfg, index, stream=1, attempt=attempt)
     room = sample_room(cfg.scene, rng)
     pool = _pool(cfg.split, cfg.sources)
     wanted = Tabletop.objects_needed(cfg.frames) if cfg.scene == "tabletop" else cfg.frames + 12
@@ -112,7 +137,6 @@ def make_sequence(cfg: GenerateConfig, index: int, out: Path) -> int:
     picks = rng.choice(len(pool), size=min(wanted, len(pool)), replace=False, p=weights / weights.sum())
     chosen = [pool[k] for k in picks]
     physics = Physics(build_model(room, chosen, rng, cfg.width, cfg.height))
-    camera = Camera(physics, cfg.width, cfg.height)
     if cfg.scene == "tabletop":
         protocol = Tabletop(physics, room, [a.kind for a in chosen], rng, cfg.rates)
     else:
@@ -129,42 +153,45 @@ def make_sequence(cfg: GenerateConfig, index: int, out: Path) -> int:
     order: dict[int, int] = {}  # pool index -> placement order (1 = placed first)
     masks: dict[int, list] = {}
     frames_meta = []
-    for t, events in enumerate(protocol.frames(cfg.frames)):
-        for i in events.added:
-            order[i] = len(order) + 1
-        rgb = camera.rgb()
-        depth = camera.depth()
-        if cfg.depth_noise:
-            depth = _noisy_depth(depth, noise_rng)
-        ids = camera.instance_ids()
-        visible = camera.visible_fractions()
-        cv2.imwrite(str(tmp / "rgb" / f"{t:05d}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-        cv2.imwrite(str(tmp / "depth" / f"{t:05d}.png"), np.clip(np.round(depth * 1000), 0, 65535).astype(np.uint16))
-        for i in order:
-            mask = ids == i
-            seen = physics.active[i] and mask.sum() >= cfg.min_mask_pixels
-            masks.setdefault(i, [None] * t).append(ytvis.encode_mask(mask) if seen else None)
-        oid = lambda i: video_id * 1000 + order[i]  # noqa: E731  annotation id of pool index i
-        frames_meta.append(
-            {
-                "events": {
-                    "added": [oid(i) for i in events.added],
-                    "moved": [oid(i) for i in events.moved],
-                    "flipped": [oid(i) for i in events.flipped],
-                    "removed": [oid(i) for i in events.removed],
-                    "occluded": sorted(oid(i) for i, f in visible.items() if f < OCCLUDED_BELOW),
-                },
-                "occluder": events.occluder,
-                "objects": {
-                    str(oid(i)): {
-                        "pose": _round(np.concatenate(physics.pose(i))),
-                        "visible_fraction": round(visible[i], 4),
-                    }
-                    for i in sorted(visible, key=lambda i: order[i])
-                },
-            }
-        )
-    camera.close()
+    camera = Camera(physics, cfg.width, cfg.height)
+    try:
+        for t, events in enumerate(protocol.frames(cfg.frames)):
+            for i in events.added:
+                order[i] = len(order) + 1
+            rgb = camera.rgb()
+            depth = camera.depth()
+            if cfg.depth_noise:
+                depth = _noisy_depth(depth, noise_rng)
+            ids = camera.instance_ids()
+            visible = camera.visible_fractions()
+            _write_png(tmp / "rgb" / f"{t:05d}.png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+            _write_png(tmp / "depth" / f"{t:05d}.png", np.clip(np.round(depth * 1000), 0, 65535).astype(np.uint16))
+            for i in order:
+                mask = ids == i
+                seen = physics.active[i] and mask.sum() >= cfg.min_mask_pixels
+                masks.setdefault(i, [None] * t).append(ytvis.encode_mask(mask) if seen else None)
+            oid = lambda i: video_id * 1000 + order[i]  # noqa: E731  annotation id of pool index i
+            frames_meta.append(
+                {
+                    "events": {
+                        "added": [oid(i) for i in events.added],
+                        "moved": [oid(i) for i in events.moved],
+                        "flipped": [oid(i) for i in events.flipped],
+                        "removed": [oid(i) for i in events.removed],
+                        "occluded": sorted(oid(i) for i, f in visible.items() if f < OCCLUDED_BELOW),
+                    },
+                    "occluder": events.occluder,
+                    "objects": {
+                        str(oid(i)): {
+                            "pose": _round(np.concatenate(physics.pose(i))),
+                            "visible_fraction": round(visible[i], 4),
+                        }
+                        for i in sorted(visible, key=lambda i: order[i])
+                    },
+                }
+            )
+    finally:
+        camera.close()  # two offscreen renderers
 
     rot = camera_frame(room.eye, room.target)
     cam_to_world = np.eye(4)
@@ -302,9 +329,12 @@ def merge(out: Path, parts: list[Path]) -> Path:
     """Join shard folders of one dataset into `out` (copies their sequences)."""
     out = Path(out)
     manifests = [ytvis.load(Path(p) / "dataset.json") for p in parts]
-    configs = {str(m["config"]) for m in manifests}
-    if len(configs) != 1:
-        raise ValueError("the folders to merge were made with different arguments; only shards of one dataset merge")
+    for part, manifest in zip(parts, manifests):
+        if manifest["config"] != manifests[0]["config"]:
+            raise ValueError(
+                f"{part} was made with different arguments than {parts[0]} (see their dataset.json); "
+                "only shards of one dataset merge"
+            )
     cfg = GenerateConfig.from_dict(manifests[0]["config"])
     seen: dict[int, Path] = {}
     for part in parts:

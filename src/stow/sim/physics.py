@@ -5,7 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from stow.sim.world import PARK_Z
+from stow.sim.world import OCCLUDER_PARK, park_position
 
 SETTLE_LINEAR = 0.01  # m/s: an object slower than this, and
 SETTLE_ANGULAR = 0.1  # rad/s: turning slower than this, counts as at rest
@@ -76,13 +76,8 @@ class Physics:
         self.model.body_gravcomp[self.body_ids[index]] = 0.0
         self.active[index] = True
 
-    @staticmethod
-    def park_position(index: int) -> list[float]:
-        """Where pool slot `index` waits: below the room, apart from the other slots."""
-        return [3.0 * index, 0.0, PARK_Z]
-
     def park(self, index: int) -> None:
-        self.set_pose(index, self.park_position(index), [1, 0, 0, 0])
+        self.set_pose(index, park_position(index), [1, 0, 0, 0])
         self.model.body_gravcomp[self.body_ids[index]] = 1.0  # parked bodies float, far apart, untouched
         self.active[index] = False
 
@@ -92,7 +87,7 @@ class Physics:
         mujoco.mj_kinematics(self.model, self.data)  # renders read body poses, not mocap targets
 
     def park_occluder(self) -> None:
-        self.place_occluder([0.0, -30.0, PARK_Z], [1, 0, 0, 0])
+        self.place_occluder(OCCLUDER_PARK, [1, 0, 0, 0])
 
     def world_half_extents(self, index: int, quat) -> np.ndarray:
         """Half sizes of the object's world-aligned bounding box at orientation `quat`."""

@@ -18,6 +18,10 @@ MAX_PENETRATION = 0.004  # metres; deeper contacts after settling count as inter
 ROUND_KINDS = ("can", "bottle", "tube")
 
 
+class SettleError(RuntimeError):
+    """The scene could not be settled without interpenetration; another random draw may succeed."""
+
+
 @dataclass
 class EventRates:
     """Per-frame probabilities of each change; removals and the occluder can be switched off."""
@@ -100,18 +104,21 @@ class Tabletop:
         margin = 0.12
         return x0 - margin < pos[0] < x1 + margin and y0 - margin < pos[1] < y1 + margin and pos[2] > 0
 
-    def _settle_and_repair(self, changed: list[int]) -> None:
-        """Settle; objects that fell off or interpenetrate are dropped again elsewhere."""
+    def _settle_and_repair(self, changed: list[int]) -> list[int]:
+        """Settle; objects that fell off or interpenetrate are dropped again elsewhere. Returns the
+        objects dropped again, so the frame's events can report them as moved."""
+        repaired: set[int] = set()
         for _ in range(8):
             self.physics.settle()
-            bad = [i for i in np.flatnonzero(self.physics.active) if not self._on_table(i)]
+            bad = [int(i) for i in np.flatnonzero(self.physics.active) if not self._on_table(i)]
             if not bad and self.physics.max_penetration() > MAX_PENETRATION:
                 bad = changed
             if not bad:
-                return
+                return sorted(repaired)
             for i in bad:
                 self._drop(i, self._resting_rotation(i))
-        raise RuntimeError("could not settle the tabletop scene without interpenetration")
+            repaired.update(bad)
+        raise SettleError("could not settle the tabletop scene without interpenetration")
 
     def frames(self, count: int):
         """Yield one `FrameEvents` per frame, with the scene settled for that snapshot."""
@@ -143,7 +150,8 @@ class Tabletop:
             if t < n_add:
                 events.added.append(t)
                 self._drop(t, self._resting_rotation(t))
-            self._settle_and_repair(events.added + events.moved + events.flipped)
+            changed = events.added + events.moved + events.flipped
+            events.moved += [i for i in self._settle_and_repair(changed) if i not in changed]
             if rng.random() < rates.occlude:
                 events.occluder = True
                 place_occluder(physics, self.room, rng)
@@ -225,7 +233,7 @@ class ShelfBin:
                 return
             for slot in self.slots:  # widen the gaps and try again
                 self.gap[slot[0]] += 0.004
-        raise RuntimeError("could not settle the shelf bin without interpenetration")
+        raise SettleError("could not settle the shelf bin without interpenetration")
 
     def _front_slot(self, index: int, slots: list[list[int]]) -> list[int] | None:
         """A slot this object can stand in front of: taller objects behind, room in the depth."""
@@ -261,12 +269,12 @@ class ShelfBin:
     def _relocate(self, index: int) -> bool:
         """Take an object out and stand it somewhere else in the bin; False if no other place fits."""
         before = [list(slot) for slot in self.slots]
-        gaps = dict(self.gap)
+        gaps, shares = dict(self.gap), dict(self.depth_share)
         for _ in range(4):
             self._take(index)
             if self._put(index) and self.slots != before:
                 return True
-            self.slots, self.gap = [list(slot) for slot in before], dict(gaps)
+            self.slots, self.gap, self.depth_share = [list(slot) for slot in before], dict(gaps), dict(shares)
         return False
 
     def _stow(self, index: int) -> bool:
@@ -282,14 +290,20 @@ class ShelfBin:
         self.unused.remove(index)
         return True
 
+    def _stow_next(self) -> int | None:
+        """Stow the first unused object that fits, in the order of `unused`; None if none fits."""
+        return next((i for i in list(self.unused) if self._stow(i)), None)
+
     def frames(self, count: int):
         rng, rates = self.rng, self.rates
         first = FrameEvents()
-        while self.unused and len(self.stowed) < max(3, self.capacity - 1):  # fill until nearly full
-            candidate = self.unused[0]
-            if not self._stow(candidate):
-                break
-            first.added.append(candidate)
+        while len(self.stowed) < max(3, self.capacity - 1) and (added := self._stow_next()) is not None:
+            first.added.append(added)  # fill until nearly full
+        if not first.added:
+            raise ValueError(
+                "none of this sequence's objects fits its shelf bin (too big, or too small to see), "
+                "so shelf scenes need bin-sized objects such as the procedural ones"
+            )
         self._lay_out()
         yield first
         for _ in range(count - 1):
@@ -307,10 +321,8 @@ class ShelfBin:
                     events.flipped.append(i)
                 if rng.random() < rates.move and len(self.stowed) > 1 and self._relocate(i):
                     events.moved.append(i)
-            if self.unused and rng.random() < rates.insert:
-                candidate = self.unused[0]
-                if self._stow(candidate):
-                    events.added.append(candidate)
+            if self.unused and rng.random() < rates.insert and (added := self._stow_next()) is not None:
+                events.added.append(added)
             if not (events.added or events.moved or events.flipped or events.removed):
                 i = int(rng.choice(self.stowed))
                 self.rotation[i] = _rotation(np.array([0, 0, 1.0]), np.pi) @ self.rotation[i]

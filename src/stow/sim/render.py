@@ -6,8 +6,7 @@ import mujoco
 import numpy as np
 
 from stow.sim.physics import Physics
-
-VISIBILITY_WIDTH = 96  # visible fractions are measured at this coarse width; enough for a fraction
+from stow.sim.world import VISIBILITY_WIDTH, park_position, visibility_height
 
 
 class Camera:
@@ -17,8 +16,7 @@ class Camera:
         self.physics = physics
         self.width, self.height = width, height
         self.renderer = mujoco.Renderer(physics.model, height, width)
-        small_h = max(8, round(VISIBILITY_WIDTH * height / width))
-        self.small = mujoco.Renderer(physics.model, small_h, VISIBILITY_WIDTH)
+        self.small = mujoco.Renderer(physics.model, visibility_height(width, height), VISIBILITY_WIDTH)
         self.small.enable_segmentation_rendering()
         fy = (height / 2) / np.tan(np.radians(physics.model.cam_fovy[0]) / 2)
         self.intrinsics = np.array([[fy, 0, (width - 1) / 2], [0, fy, (height - 1) / 2], [0, 0, 1.0]])
@@ -60,7 +58,7 @@ class Camera:
         physics = self.physics
         data = physics.data
         scene_ids = self._ids(self.small)
-        saved_qpos, saved_mocap = data.qpos.copy(), data.mocap_pos.copy()
+        saved_qpos, saved_pos, saved_quat = data.qpos.copy(), data.mocap_pos.copy(), data.mocap_quat.copy()
         fractions = {}
         active = np.flatnonzero(physics.active)
         physics.park_occluder()
@@ -68,12 +66,12 @@ class Camera:
             for j in active:
                 if j != i:
                     adr = physics.qpos_adr[j]
-                    data.qpos[adr : adr + 3] = physics.park_position(j)
+                    data.qpos[adr : adr + 3] = park_position(j)
             mujoco.mj_kinematics(physics.model, data)
             alone = int((self._ids(self.small) == i).sum())
             data.qpos[:] = saved_qpos
             fractions[int(i)] = 0.0 if alone == 0 else min(1.0, int((scene_ids == i).sum()) / alone)
-        data.mocap_pos[:] = saved_mocap
+        data.mocap_pos[:], data.mocap_quat[:] = saved_pos, saved_quat
         mujoco.mj_forward(physics.model, data)
         return fractions
 

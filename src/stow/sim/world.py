@@ -13,6 +13,18 @@ from stow.sim.assets import ObjectAsset
 from stow.sim.textures import encode_png, product_label, surface
 
 PARK_Z = -20.0  # parked bodies wait this far below the room, out of every camera's view
+OCCLUDER_PARK = (0.0, -30.0, PARK_Z)  # where the arm stand-in waits when not in view
+VISIBILITY_WIDTH = 96  # visible fractions are measured at this coarse width; enough for a fraction
+
+
+def park_position(index: int) -> list[float]:
+    """Where pool slot `index` waits: below the room, apart from the other slots."""
+    return [3.0 * index, 0.0, PARK_Z]
+
+
+def visibility_height(width: int, height: int) -> int:
+    """Height of the coarse visibility renders, keeping the frame's aspect ratio."""
+    return max(8, round(VISIBILITY_WIDTH * height / width))
 
 
 @dataclass
@@ -155,7 +167,7 @@ def _object_xml(index: int, asset: ObjectAsset, assets: dict[str, bytes]) -> tup
                 f'material="{material}" density="{asset.density:.1f}"/>'
             )
     body = (
-        f'<body name="{name}" pos="{3 * index} 0 {PARK_Z}" gravcomp="1"><joint name="{name}" type="free" damping="0.002"/>'
+        f'<body name="{name}" pos="{_fmt(park_position(index))}" gravcomp="1"><joint name="{name}" type="free" damping="0.002"/>'
         + "".join(geoms)
         + "</body>"
     )
@@ -167,7 +179,7 @@ def _occluder_xml(rng: np.random.Generator) -> str:
     skin = _fmt(np.append(np.array([0.85, 0.65, 0.5]) * rng.uniform(0.5, 1.1), 1.0))
     sleeve = _fmt(np.append(rng.uniform(0.05, 0.8, 3), 1.0))
     return (
-        f'<body name="occluder" mocap="true" pos="0 -30 {PARK_Z}">'
+        f'<body name="occluder" mocap="true" pos="{_fmt(OCCLUDER_PARK)}">'
         f'<geom type="capsule" size="{rng.uniform(0.035, 0.05):.3f} 0.2" pos="0 0 0.22" rgba="{sleeve}" contype="0" conaffinity="0"/>'
         f'<geom type="box" size="0.045 0.02 0.075" pos="0 0 -0.04" rgba="{skin}" contype="0" conaffinity="0"/>'
         "</body>"
@@ -176,8 +188,9 @@ def _occluder_xml(rng: np.random.Generator) -> str:
 
 def build_model(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, width: int, height: int) -> mujoco.MjModel:
     """Compile the sequence's world: room, occluder, and one parked body per object in `pool`;
-    its offscreen buffer is sized for `width` x `height` renders."""
+    its offscreen buffer holds both the `width` x `height` renders and the coarse visibility ones."""
     assets: dict[str, bytes] = {}
+    buffer = f'offwidth="{max(width, 128)}" offheight="{max(height, visibility_height(width, height), 128)}"'
     room_assets, room_body = _room_xml(room, np.random.default_rng(room.surface_seed), assets)
     object_assets, object_bodies = zip(*(_object_xml(i, a, assets) for i, a in enumerate(pool))) if pool else ((), ())
     xml = (
@@ -185,7 +198,7 @@ def build_model(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, w
         '<option timestep="0.002" cone="elliptic" impratio="5"/>'
         '<statistic extent="1" center="0 0 0"/>'  # fixes the clip planes; parked bodies would stretch them
         f'<visual><quality shadowsize="2048"/><headlight ambient="{_fmt([room.ambient] * 3)}" diffuse="0.2 0.2 0.2" specular="0 0 0"/>'
-        f'<map znear="0.03" zfar="30"/><global offwidth="{max(width, 128)}" offheight="{max(height, 128)}"/></visual>'
+        f'<map znear="0.03" zfar="30"/><global {buffer}/></visual>'
         '<default><geom friction="0.9 0.02 0.002" condim="6" solref="0.004 1" solimp="0.95 0.99 0.001"/></default>'
         f"<asset>{room_assets}{''.join(object_assets)}</asset>"
         f"<worldbody>{room_body}{_occluder_xml(rng)}{''.join(object_bodies)}</worldbody>"

@@ -11,6 +11,8 @@ import numpy as np
 from tqdm import tqdm
 
 from stow.data import ytvis
+from stow.data.images import read_depth, read_rgb
+from stow.fileio import atomic_write_text
 from stow.track.tracker import Track, Tracker
 from stow.viz import overlay, save_png
 from stow.weights import load_model, read_metadata
@@ -35,20 +37,6 @@ def frame_paths(source: str) -> list[Path]:
     return paths
 
 
-def read_rgb(path: Path) -> np.ndarray:
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise ValueError(f"cannot read {path} as an image")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-
-
-def read_depth(path: Path, scale: float = 0.001) -> np.ndarray:
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if raw is None or raw.ndim != 2:
-        raise ValueError(f"cannot read {path} as a single-channel depth image")
-    return raw.astype(np.float32) * scale
-
-
 def results_entries(tracks: list[Track], video_id: int) -> list[dict]:
     """YouTube-VIS results: one entry per track, exactly one RLE or null per frame."""
     return [
@@ -68,7 +56,8 @@ def write_sequence(out: Path, images: list[np.ndarray], tracks: list[Track]) -> 
             if track.masks[t] is not None:
                 ids[track.masks[t]] = track.id
                 masks[track.id] = track.masks[t]
-        cv2.imwrite(str(out / "masks" / f"{t:03d}.png"), ids)
+        if not cv2.imwrite(str(out / "masks" / f"{t:03d}.png"), ids):
+            raise ValueError(f"cannot write {out / 'masks' / f'{t:03d}.png'}")
         save_png(out / "overlays" / f"{t:03d}.png", overlay(image, masks))
 
 
@@ -85,7 +74,7 @@ def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | N
     out.mkdir(parents=True, exist_ok=True)
     ytvis.write_json_atomic(out / "results.json", results_entries(tracks, video_id=1))
     write_sequence(out, images, tracks)
-    (out / "frames.json").write_text(json.dumps([str(p) for p in paths], indent=1))
+    atomic_write_text(out / "frames.json", json.dumps([str(p) for p in paths], indent=1))
     return tracks
 
 
@@ -97,6 +86,8 @@ def track_dataset(tracker: Tracker, root: Path, out: Path, progress: bool = True
         images = [read_rgb(Path(root) / name) for name in video["file_names"]]
         depths = None
         if tracker.model.cfg.in_channels == 4:
+            if "depth_file_names" not in video:
+                raise ValueError(f"the weights expect RGB-D, but video {video['id']} of {root} lists no depth_file_names")
             scale = video.get("depth_scale", 0.001)
             depths = [read_depth(Path(root) / name, scale) for name in video["depth_file_names"]]
         results += results_entries(tracker.track(images, depths), video["id"])

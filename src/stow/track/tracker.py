@@ -12,6 +12,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from stow.data.images import network_depth, network_rgb
 from stow.track.associator import Associator, Token
 
 
@@ -37,18 +38,22 @@ class SeenObject:
 def prepare(images: list[np.ndarray], size: tuple[int, int], depths: list[np.ndarray] | None = None) -> torch.Tensor:
     """Frames [T, C, h, w] for the network: RGB uint8 images resized to `size` (w, h) in [0, 1],
     with depth in metres as a fourth channel when given."""
-    w, h = size
     out = []
     for k, image in enumerate(images):
         if image.ndim != 3 or image.shape[2] != 3:
             raise ValueError(f"frame {k} must be an RGB image of shape (H, W, 3), not {image.shape}")
-        rgb = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float()[None] / 255.0
-        channels = [F.interpolate(rgb, size=(h, w), mode="bilinear", align_corners=False, antialias=True)[0]]
+        channels = [network_rgb(image, size)]
         if depths is not None:
-            depth = torch.from_numpy(np.asarray(depths[k], dtype=np.float32))[None, None]
-            channels.append(F.interpolate(depth, size=(h, w), mode="nearest")[0])
-        out.append(torch.cat(channels))
+            channels.append(network_depth(depths[k], size)[..., None])
+        out.append(torch.from_numpy(np.concatenate(channels, axis=2).transpose(2, 0, 1).copy()))
     return torch.stack(out)
+
+
+def check_depth(model, has_depth: bool) -> None:
+    wants_depth = model.cfg.in_channels == 4
+    if wants_depth != has_depth:
+        raise ValueError("these weights take RGB-D frames: give depth images too (--depth)" if wants_depth
+                         else "these weights take RGB frames only: leave out the depth images (--depth)")
 
 
 def frame_tokens(layer: dict, t: int, image_size: tuple[int, int], delta_score: float) -> list[Token]:
@@ -90,6 +95,7 @@ class Tracker:
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
         if not images:
             raise ValueError("track() needs at least one frame")
+        check_depth(self.model, depths is not None)
         frames = prepare(images, self.input_size, depths).to(self.device)[None]
         final = self.model(frames)["layers"][-1]
         associator = Associator(self.delta_score, self.delta_match, self.similarity)
@@ -121,6 +127,7 @@ class TrackingSession:
 
     @torch.no_grad()
     def step(self, image: np.ndarray, depth: np.ndarray | None = None) -> list[SeenObject]:
+        check_depth(self.model, depth is not None)
         frame = prepare([image], self.input_size, None if depth is None else [depth]).to(self.device)
         self.features.append(self.model.encode(frame))
         t = len(self.features) - 1

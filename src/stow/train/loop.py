@@ -1,17 +1,18 @@
 """`stow train`: the training loop, single process or under torchrun (DistributedDataParallel).
 
 A run folder holds config.yaml, log.csv (every loss term, every `log_every` iterations), val.csv
-(held-out losses), checkpoint.safetensors + checkpoint.state.pt (weights; optimiser, schedule and
-scaler state), written atomically every `checkpoint_every` iterations, and weights.safetensors at
-the end. `resume=True` continues from the checkpoint after a crash or a kill.
+(held-out losses), checkpoints/NNNNNNN.safetensors + .state.pt (weights; optimiser, schedule and
+scaler state) every `checkpoint_every` iterations, checkpoint.json naming the newest complete pair
+(rewritten atomically after both files exist, so a kill never pairs mismatched files), and
+weights.safetensors at the end. `resume=True` continues from the checkpoint after a crash or a kill.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -23,14 +24,16 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from stow.config import Config
+from stow.data import ytvis
 from stow.data.dataset import SequenceDataset, collate
-from stow.model.stow import STOW, parameter_groups
+from stow.fileio import atomic_write, atomic_write_text
+from stow.model.stow import STOW
 from stow.train.losses import STOWCriterion
 from stow.weights import save_weights
 
-CHECKPOINT = "checkpoint.safetensors"
-STATE = "checkpoint.state.pt"
+POINTER = "checkpoint.json"
 CRITERION_PREFIX = "criterion."
+NO_DECAY = ("level_embed", "query_feat", "query_pos")  # embeddings: no weight decay (Mask2Former's recipe)
 
 
 class TrainingStep(torch.nn.Module):
@@ -74,36 +77,65 @@ def _to(targets: list, device: torch.device) -> list:
     return [[{k: v.to(device) for k, v in frame.items()} for frame in seq] for seq in targets]
 
 
-def _atomic_torch_save(payload, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-
-
 def _info(cfg: Config, iteration: int) -> dict[str, str]:
     """Weights-file metadata: what a tracker needs besides the network (its input size)."""
     return {"iteration": str(iteration), "input_size": f"{cfg.train.size[0]}x{cfg.train.size[1]}"}
 
 
 def save_checkpoint(run: Path, step: TrainingStep, cfg: Config, optimizer, scheduler, scaler, iteration: int) -> None:
+    """Write the weights and the training state, then point checkpoint.json at them; older pairs go."""
+    folder = run / "checkpoints"
+    weights, state = folder / f"{iteration:07d}.safetensors", folder / f"{iteration:07d}.state.pt"
     extra = {CRITERION_PREFIX + k: v for k, v in step.criterion.state_dict().items()}
-    save_weights(run / CHECKPOINT, step.model, cfg.model, extra=extra, info=_info(cfg, iteration))
-    state = {"iteration": iteration, "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-             "scaler": scaler.state_dict()}
-    _atomic_torch_save(state, run / STATE)
+    save_weights(weights, step.model, cfg.model, extra=extra, info=_info(cfg, iteration))
+    payload = {"iteration": iteration, "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+               "scaler": scaler.state_dict()}
+    atomic_write(state, lambda tmp: torch.save(payload, tmp))
+    ytvis.write_json_atomic(run / POINTER, {"iteration": iteration, "weights": weights.name, "state": state.name})
+    for old in folder.iterdir():
+        if old.name not in (weights.name, state.name):
+            old.unlink(missing_ok=True)
+
+
+def checkpoint_iteration(run: Path) -> int | None:
+    """Iterations done at the run's newest checkpoint, or None if it has none."""
+    pointer = Path(run) / POINTER
+    return json.loads(pointer.read_text())["iteration"] if pointer.exists() else None
 
 
 def load_checkpoint(run: Path, step: TrainingStep, optimizer, scheduler, scaler) -> int:
     """Restore a run's checkpoint; returns the number of iterations already done."""
-    tensors = load_file(str(run / CHECKPOINT))
-    state = torch.load(run / STATE, map_location="cpu", weights_only=True)  # our own file, still no code
-    step.model.load_state_dict({k: v for k, v in tensors.items() if not k.startswith(CRITERION_PREFIX)}, strict=True)
-    step.criterion.load_state_dict({k[len(CRITERION_PREFIX):]: v for k, v in tensors.items() if k.startswith(CRITERION_PREFIX)})
-    optimizer.load_state_dict(state["optimizer"])
+    pointer = json.loads((run / POINTER).read_text())
+    tensors = load_file(str(run / "checkpoints" / pointer["weights"]))
+    state = torch.load(run / "checkpoints" / pointer["state"], map_location="cpu", weights_only=True)  # no code runs
+    try:
+        step.model.load_state_dict({k: v for k, v in tensors.items() if not k.startswith(CRITERION_PREFIX)}, strict=True)
+        step.criterion.load_state_dict({k[len(CRITERION_PREFIX):]: v for k, v in tensors.items()
+                                        if k.startswith(CRITERION_PREFIX)})
+        optimizer.load_state_dict(state["optimizer"])
+    except (RuntimeError, ValueError) as e:
+        raise ValueError(f"the checkpoint in {run} does not fit this config's network; resume with the run's "
+                         f"own config.yaml ({str(e).splitlines()[0]})") from e
     scheduler.load_state_dict(state["scheduler"])
-    scaler.load_state_dict(state["scaler"])
+    if state["scaler"]:  # empty when the run was checkpointed without mixed precision
+        scaler.load_state_dict(state["scaler"])
     return int(state["iteration"])
+
+
+def _optimizer(model: STOW, criterion: STOWCriterion, cfg) -> torch.optim.AdamW:
+    """AdamW with the backbone at a lower learning rate, and no weight decay on norms, biases,
+    embeddings and the learnable temperature."""
+    groups: dict[tuple[bool, bool], list] = {}
+    named = [(f"model.{n}", p) for n, p in model.named_parameters()] + [(f"criterion.{n}", p) for n, p in criterion.named_parameters()]
+    for name, p in named:
+        if p.requires_grad:
+            key = (name.startswith("model.backbone."), p.ndim <= 1 or any(tag in name for tag in NO_DECAY))
+            groups.setdefault(key, []).append(p)
+    return torch.optim.AdamW(
+        [{"params": params, "lr": cfg.lr * (cfg.backbone_lr_factor if backbone else 1.0),
+          "weight_decay": 0.0 if no_decay else cfg.weight_decay, "is_backbone": backbone}
+         for (backbone, no_decay), params in sorted(groups.items())]
+    )
 
 
 class CsvLog:
@@ -111,6 +143,17 @@ class CsvLog:
 
     def __init__(self, path: Path):
         self.path = path
+
+    def truncate_after(self, iteration: int) -> None:
+        """Drop rows past `iteration`: a resumed run redoes them."""
+        if not self.path.exists():
+            return
+        with open(self.path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        kept = [r for r in rows if int(r["iteration"]) <= iteration]
+        self.path.unlink()
+        for row in kept:
+            self.write(row)
 
     def write(self, row: dict) -> None:
         new = not self.path.exists()
@@ -142,25 +185,19 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
     run = Path(cfg.train.out)
     if rank == 0:
         run.mkdir(parents=True, exist_ok=True)
-        if not resume and (run / CHECKPOINT).exists():
+        if not resume and checkpoint_iteration(run) is not None:
             raise ValueError(f"{run} already holds a checkpoint; pass --resume to continue it, or choose another --out")
-        (run / "config.yaml").write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+        atomic_write_text(run / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     torch.manual_seed(cfg.train.seed + rank)
 
     model = STOW.from_config(cfg.model).to(device)
     criterion = STOWCriterion(cfg.loss).to(device)
     step = TrainingStep(model, criterion).to(device)
-    groups = parameter_groups(model)
-    backbone, rest = groups["backbone"], groups["other"]
-    optimizer = torch.optim.AdamW(
-        [{"params": backbone, "lr": cfg.train.lr * cfg.train.backbone_lr_factor},
-         {"params": rest + list(criterion.parameters()), "lr": cfg.train.lr}],
-        weight_decay=cfg.train.weight_decay,
-    )
+    optimizer = _optimizer(model, criterion, cfg.train)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: lr_factor(it, cfg.train))
     use_amp = cfg.train.amp and device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
-    done = load_checkpoint(run, step, optimizer, scheduler, scaler) if resume and (run / CHECKPOINT).exists() else 0
+    done = load_checkpoint(run, step, optimizer, scheduler, scaler) if resume and checkpoint_iteration(run) is not None else 0
 
     data = SequenceDataset(cfg.train.data, cfg.train.frames, cfg.train.size, augment=True,
                            colour_jitter=cfg.train.colour_jitter, rotation_degrees=cfg.train.rotation_degrees,
@@ -169,10 +206,17 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
                            seed=cfg.train.seed) if cfg.train.val_data and rank == 0 else None)
     sampler = torch.utils.data.DistributedSampler(data, world, rank, seed=cfg.train.seed) if world > 1 else None
     loader = torch.utils.data.DataLoader(data, batch_size=cfg.train.batch_size, shuffle=sampler is None, sampler=sampler,
-                                         collate_fn=collate, num_workers=cfg.train.workers, drop_last=len(data) >= cfg.train.batch_size)
+                                         collate_fn=collate, num_workers=cfg.train.workers,
+                                         drop_last=len(data) >= cfg.train.batch_size * world)
+    if len(loader) == 0:
+        raise ValueError(f"{cfg.train.data} has {len(data)} videos: too few for batch_size {cfg.train.batch_size} "
+                         f"on {world} processes")
     trainer = DistributedDataParallel(step) if world > 1 else step
     parameters = [p for group in optimizer.param_groups for p in group["params"]]
     log, val_log = CsvLog(run / "log.csv"), CsvLog(run / "val.csv")
+    if rank == 0:
+        log.truncate_after(done)
+        val_log.truncate_after(done)
 
     bar = tqdm(total=cfg.train.iterations, initial=done, unit="it", disable=not progress or rank != 0, desc="train")
     epoch, batches, start = done // max(1, len(loader)), None, time.perf_counter()
@@ -190,7 +234,7 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
         with torch.autocast(device.type, dtype=torch.float16, enabled=use_amp):
             losses = trainer(frames, _to(batch["targets"], device))
         total = losses["total"].item()
-        if not math.isfinite(total):
+        if not math.isfinite(total) and not use_amp:  # under AMP the scaler skips such steps itself
             raise RuntimeError(f"the loss became {total} at iteration {iteration}; lower train.lr")
         optimizer.zero_grad(set_to_none=True)
         scaler.scale(losses["total"]).backward()
@@ -205,7 +249,7 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
         if rank != 0:
             continue
         if iteration % cfg.train.log_every == 0 or iteration == cfg.train.iterations:
-            row = {"iteration": iteration, "lr": optimizer.param_groups[1]["lr"],
+            row = {"iteration": iteration, "lr": next(g["lr"] for g in optimizer.param_groups if not g["is_backbone"]),
                    "seconds": round(time.perf_counter() - start, 2)}
             row.update({k: round(v.item(), 6) for k, v in losses.items()})
             log.write(row)

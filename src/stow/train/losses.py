@@ -62,19 +62,22 @@ def contrastive_loss(
     frame: torch.Tensor,
     margin: float,
     positive_margin: float = 0.0,
+    squared_negatives: bool = False,
 ) -> torch.Tensor:
     """DCN-style contrastive loss on tokens [K, C] (unit vectors) with labels [K] (-1 = background).
 
     Only pairs from different frames of the same sequence count. D = (1 - cos) / 2. Positives (same
     object) cost D^2 where D > positive_margin; negatives (different objects, or object and
-    background) cost (margin - D)^2 where D < margin; each part is averaged over its hard pairs.
+    background) cost margin - D where D < margin (the paper), or (margin - D)^2 with
+    `squared_negatives` (the public code); each part is averaged over its hard pairs.
     """
     dist = (1.0 - embeddings @ embeddings.T) / 2.0
     across = (sequence[:, None] == sequence[None, :]) & (frame[:, None] != frame[None, :])
     same = labels[:, None] == labels[None, :]
     positive = across & same & (labels[:, None] >= 0) & (dist > positive_margin)
     negative = across & ~same & (dist < margin)
-    return _mean_or_zero(dist[positive] ** 2, dist) + _mean_or_zero((margin - dist[negative]) ** 2, dist)
+    hinge = margin - dist[negative]
+    return _mean_or_zero(dist[positive] ** 2, dist) + _mean_or_zero(hinge**2 if squared_negatives else hinge, dist)
 
 
 class STOWCriterion(nn.Module):
@@ -179,7 +182,8 @@ class STOWCriterion(nn.Module):
         sequence, frame = torch.cat(sequence), torch.cat(frame)
         embeddings = track[sequence, frame, torch.cat(queries)]
         return contrastive_loss(
-            embeddings, torch.cat(labels), sequence, frame, self.cfg.contrastive_margin, self.cfg.positive_margin
+            embeddings, torch.cat(labels), sequence, frame, self.cfg.contrastive_margin, self.cfg.positive_margin,
+            self.cfg.squared_negatives,
         )
 
     def _softmax(self, track: torch.Tensor, matches) -> torch.Tensor:

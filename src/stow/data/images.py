@@ -1,0 +1,35 @@
+"""Reading frames: RGB images and 16-bit depth PNGs, with one clear error per unreadable file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+def read_rgb(path: str | Path) -> np.ndarray:
+    """HxWx3 uint8 RGB."""
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"cannot read {path} as an image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def read_depth(path: str | Path, scale: float = 0.001) -> np.ndarray:
+    """HxW float32 metres from a single-channel depth image (`scale` metres per unit; 0 = no reading)."""
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None or raw.ndim != 2:
+        raise ValueError(f"cannot read {path} as a single-channel depth image")
+    return raw.astype(np.float32) * scale
+
+
+def network_rgb(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """An HxWx3 uint8 RGB frame as the network sees it: resized to `size` (w, h), float in [0, 1].
+    Training and tracking both go through here, so they resize alike."""
+    return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+
+
+def network_depth(depth: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Depth in metres resized to `size` (w, h); nearest neighbour, so no depth is invented at edges."""
+    return cv2.resize(depth.astype(np.float32), size, interpolation=cv2.INTER_NEAREST)
