@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -21,8 +27,18 @@ def test_pools_are_disjoint():
     assert all(a.licence.startswith("MIT") for a in train + test)
 
 
+def _pool_digest() -> list:
+    return [[a.asset_id, a.kind, a.texture_seed, [list(p.size) for p in a.parts]]
+            for split in ("train", "test") for a in object_pool(split)[::37]]
+
+
 def test_pools_are_stable():
-    assert object_pool("test")[7] == object_pool("test")[7]
+    """Another process, with another salt for Python's hash(), draws the very same objects."""
+    code = (f"import json, sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            "from test_assets import _pool_digest; print(json.dumps(_pool_digest()))")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONHASHSEED"}  # a random salt there
+    there = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert json.loads(there.stdout) == _pool_digest()
 
 
 def test_datasets_use_only_their_split(tabletop_dir, shelf_dir):

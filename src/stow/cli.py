@@ -106,11 +106,15 @@ def cmd_merge(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    """Make a small dataset of each scene, check it and draw it."""
+    """Make a small dataset of each scene (unseen test objects), check it and draw it; then track
+    the tabletop sequence with the shipped weights and draw the tracks beside the ground truth."""
     from stow.data import ytvis
     from stow.data.check import check_dataset
+    from stow.data.images import read_rgb
+    from stow.pretrained import default_weights
     from stow.sim.generate import GenerateConfig, generate
-    from stow.viz import contact_sheet, save_png
+    from stow.track.run import load_tracker
+    from stow.viz import contact_sheet, save_png, tracks_sheet
 
     for scene, frames in (("tabletop", 15), ("shelf", 5)):
         out = args.out / scene
@@ -120,6 +124,11 @@ def cmd_demo(args) -> int:
         sheet = save_png(args.out / f"{scene}.png", contact_sheet(out, ytvis.load(out / "annotations.json"), 0))
         print(f"{scene}: {out} ({summary.videos} videos, {summary.frames} frames, "
               f"{summary.objects} objects, {100 * summary.hidden_rate:.0f}% hidden) -> {sheet}")
+    video = ytvis.load(args.out / "tabletop" / "annotations.json")["videos"][0]
+    images = [read_rgb(args.out / "tabletop" / name) for name in video["file_names"]]
+    tracks = load_tracker(default_weights()).track(images)
+    sheet = save_png(args.out / "tabletop-tracked.png", tracks_sheet(images, tracks))
+    print(f"tracked the tabletop sequence with the shipped weights: {len(tracks)} tracks -> {sheet}")
     return 0
 
 
@@ -146,6 +155,10 @@ def cmd_track(args) -> int:
         import torch
 
         args.device = "cuda" if torch.cuda.is_available() else "cpu"
+    if args.weights is None:
+        from stow.pretrained import default_weights
+
+        args.weights = default_weights()
     tracker = load_tracker(args.weights, args.device, delta_score=args.score_threshold,
                            delta_match=args.match_threshold, similarity=args.similarity)
     if args.data is not None:
@@ -178,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.set_defaults(func=cmd_train)
 
     track = sub.add_parser("track", help="segment and track the objects of a sequence (or of a whole dataset)")
-    track.add_argument("--weights", type=Path, required=True)
+    track.add_argument("--weights", type=Path, help="weights file (default: the shipped CPU tabletop weights)")
     track.add_argument("--input", help="a folder of frames (sorted by name) or a glob, in capture order")
     track.add_argument("--depth", help="matching depth PNGs (16-bit millimetres), for RGB-D weights")
     track.add_argument("--data", type=Path, help="track every video of this dataset folder instead")

@@ -72,8 +72,21 @@ def contact_sheet(dataset_dir: Path, annotations: dict, video_index: int = 0, co
         frames = video.get("frames")
         text = f"{t}: " + (_event_text(frames[t], lambda i: local.get(i, "?")) if frames else "")
         tiles.append(_caption(tile, text))
-    while len(tiles) % columns:
-        tiles.append(np.zeros_like(tiles[0]))
+    return grid(tiles, columns)
+
+
+def tracks_sheet(images: list[np.ndarray], tracks, columns: int = 5) -> np.ndarray:
+    """Contact sheet of tracker output: each frame with its tracks' masks, numbered by track id."""
+    tiles = []
+    for t, rgb in enumerate(images):
+        masks = {tr.id: tr.masks[t] for tr in tracks if tr.masks[t] is not None}
+        tiles.append(_caption(overlay(rgb, masks), f"{t}: {len(masks)} objects"))
+    return grid(tiles, columns)
+
+
+def grid(tiles: list[np.ndarray], columns: int) -> np.ndarray:
+    """Equal-sized tiles in rows of `columns`, with thin white borders."""
+    tiles = tiles + [np.zeros_like(tiles[0])] * (-len(tiles) % columns)
     pad = lambda im: cv2.copyMakeBorder(im, 2, 2, 2, 2, cv2.BORDER_CONSTANT, value=(255, 255, 255))  # noqa: E731
     rows = [np.concatenate([pad(t) for t in tiles[r : r + columns]], axis=1) for r in range(0, len(tiles), columns)]
     return np.concatenate(rows, axis=0)
