@@ -41,7 +41,12 @@ def main() -> None:
     parser.add_argument("--configs", nargs="+", default=["configs/cpu-tabletop.yaml", "configs/paper-tabletop.yaml"])
     parser.add_argument("--sizes", nargs="+", default=["320x240", "640x480"])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--variant", action="append", default=[], metavar="OVERRIDES",
+                        help="also time the first config with these space-separated key=value overrides "
+                             "(repeatable), e.g. 'model.hidden_dim=256 model.num_queries=100'")
     args = parser.parse_args()
+    runs = [(path, Path(path).stem, []) for path in args.configs]
+    runs += [(args.configs[0], f"{Path(args.configs[0]).stem} + {v}", v.split()) for v in args.variant]
     torch.manual_seed(0)
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     print(f"# device: {device}, torch {torch.__version__}, {torch.get_num_threads()} threads; median of {args.repeats}")
@@ -53,8 +58,8 @@ def main() -> None:
             data = Path(tmp) / size
             generate(GenerateConfig(scene="tabletop", split="test", sequences=1, frames=15, width=width,
                                     height=height, seed=1), data, progress=False)
-            for path in args.configs:
-                cfg = load_config(path, ["model.pretrained=false"])
+            for path, name, overrides in runs:
+                cfg = load_config(path, ["model.pretrained=false", *overrides])
                 model = STOW.from_config(cfg.model).to(device)
                 step = TrainingStep(model, STOWCriterion(cfg.loss)).to(device)
                 optimizer = torch.optim.AdamW(step.parameters(), lr=1e-5)
@@ -80,7 +85,7 @@ def main() -> None:
                 train_s = statistics.median(timed(train_step, args.repeats))
                 infer_s = statistics.median(timed(inference, args.repeats))
                 params = sum(p.numel() for p in model.parameters()) / 1e6
-                print(f"| {Path(path).stem} | {params:.1f} | {size} | {cfg.train.frames} | {1 / train_s:.2f} | {infer_s:.2f} |",
+                print(f"| {name} | {params:.1f} | {size} | {cfg.train.frames} | {1 / train_s:.2f} | {infer_s:.2f} |",
                       flush=True)
 
 

@@ -183,10 +183,10 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
     """Train per `cfg`; returns the path of the final weights file."""
     rank, world, device = _distributed()
     run = Path(cfg.train.out)
+    if not resume and checkpoint_iteration(run) is not None:  # every rank checks, so none waits for a dead one
+        raise ValueError(f"{run} already holds a checkpoint; pass --resume to continue it, or choose another --out")
     if rank == 0:
         run.mkdir(parents=True, exist_ok=True)
-        if not resume and checkpoint_iteration(run) is not None:
-            raise ValueError(f"{run} already holds a checkpoint; pass --resume to continue it, or choose another --out")
         atomic_write_text(run / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     torch.manual_seed(cfg.train.seed + rank)
 
