@@ -169,6 +169,16 @@ def cmd_track(args) -> int:
     return 0
 
 
+def cmd_eval(args) -> int:
+    import json
+
+    from stow.eval.evaluate import evaluate, format_table
+
+    metrics = evaluate(args.gt, args.results, score_threshold=args.score_threshold)
+    print(json.dumps(metrics, indent=2) if args.json else format_table(metrics))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stow", description="Segment and track unseen objects across discrete frames.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -203,6 +213,14 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (auto: cuda when present)")
     track.add_argument("--quiet", action="store_true")
     track.set_defaults(func=cmd_track)
+
+    ev = sub.add_parser("eval", help="score a results file: video AP (YouTube-VIS), image AP, HOTA/IDF1")
+    ev.add_argument("--gt", type=Path, required=True, help="YouTube-VIS ground-truth annotations file")
+    ev.add_argument("--results", type=Path, required=True, help="YouTube-VIS results file (e.g. from stow track)")
+    ev.add_argument("--score-threshold", type=float, default=0.5,
+                    help="tracking metrics keep only predictions scoring at least this (AP ranks them all)")
+    ev.add_argument("--json", action="store_true", help="print the figures as JSON (fractions) instead of a table")
+    ev.set_defaults(func=cmd_eval)
 
     data = sub.add_parser("data", help="check, draw or merge datasets").add_subparsers(dest="data_command", required=True)
     check = data.add_parser("check", help="validate a YouTube-VIS dataset folder and summarise it")

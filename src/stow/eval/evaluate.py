@@ -1,0 +1,54 @@
+"""One call that scores a YouTube-VIS results list against its ground truth, and the table the CLI prints."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from stow.data import ytvis
+from stow.eval.image_ap import image_ap
+from stow.eval.tracking import DEFAULT_SCORE_THRESHOLD, tracking_metrics
+from stow.eval.vis_ap import video_ap
+
+
+def _load(source, kind: str, expected: type):
+    """A file path is read here so that a missing or malformed file is reported by name."""
+    if not isinstance(source, (str, Path)):
+        data, name = source, kind
+    else:
+        if not Path(source).is_file():
+            raise FileNotFoundError(f"the {kind} file {source} does not exist")
+        try:
+            data, name = ytvis.load(Path(source)), f"the {kind} file {source}"
+        except json.JSONDecodeError as e:
+            raise ValueError(f"the {kind} file {source} is not valid JSON ({e})") from None
+    if not isinstance(data, expected):
+        raise ValueError(f"{name} must be a JSON {'list' if expected is list else 'object'}")
+    return data
+
+
+def evaluate(gt, results, score_threshold: float = DEFAULT_SCORE_THRESHOLD) -> dict:
+    """{"video": video AP figures, "image": image AP figures, "tracking": HOTA etc.} of `results` (a path or
+    the list) against `gt` (a path or the dict). AP uses every prediction, ranked by score; the tracking
+    metrics only the predictions scoring at least `score_threshold`."""
+    gt = _load(gt, "ground-truth", dict)
+    results = _load(results, "results", list)
+    return {"video": video_ap(gt, results), "image": image_ap(gt, results),
+            "tracking": tracking_metrics(gt, results, score_threshold)}
+
+
+def _cell(name: str, value) -> str:
+    """Percentages with one decimal as the paper prints them; counts as they are; '-' where undefined."""
+    if name == "IDSW":
+        return str(value)
+    return "-" if value < 0 else f"{100 * value:.1f}"
+
+
+def format_table(metrics: dict) -> str:
+    """Each group as a header row of names over a row of values (percent, ID switches as a count)."""
+    lines = []
+    for group, title in (("video", "video AP"), ("image", "image AP"), ("tracking", "tracking")):
+        names = list(metrics[group])
+        lines.append(f"{title:<10}" + "".join(f"{n:>8}" for n in names))
+        lines.append(" " * 10 + "".join(f"{_cell(n, metrics[group][n]):>8}" for n in names))
+    return "\n".join(lines)
