@@ -1,5 +1,6 @@
 """Per-token predictions: existence logits, mask logits (mask embedding . pixel embeddings) and the
-unit tracking embedding the associator compares across frames."""
+unit tracking embedding the associator compares across frames. The normalised query features the
+heads read are passed on too, for MinVIS, which tracks by those rather than by a learned embedding."""
 
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ class PredictionHeads(nn.Module):
 
     def forward(self, queries: Tensor, pixel_embeddings: Tensor) -> dict[str, Tensor]:
         """queries [N, Q, C], pixel_embeddings [N, mask_dim, h, w] -> logits [N, Q, 2],
-        masks [N, Q, h, w] (logits), track [N, Q, track_dim] (unit norm)."""
+        masks [N, Q, h, w] (logits), track [N, Q, track_dim] (unit norm), queries [N, Q, C] (normalised)."""
         x = self.norm(queries)
         masks = torch.einsum("nqc,nchw->nqhw", self.mask_embed(x), pixel_embeddings)
-        return {"logits": self.existence(x), "masks": masks, "track": F.normalize(self.track_embed(x), dim=-1)}
+        return {"logits": self.existence(x), "masks": masks, "track": F.normalize(self.track_embed(x), dim=-1),
+                "queries": x}

@@ -70,7 +70,8 @@ class STOW(nn.Module):
 
     def forward(self, frames: Tensor) -> dict[str, list[dict[str, Tensor]]]:
         """frames [B, T, C, H, W] -> {"layers": dec_layers + 1 dicts of "logits" [B, T, Q, 2],
-        "masks" [B, T, Q, ceil(H/4), ceil(W/4)] (logits), "track" [B, T, Q, track_dim] (unit norm)};
+        "masks" [B, T, Q, ceil(H/4), ceil(W/4)] (logits), "track" [B, T, Q, track_dim] (unit norm),
+        "queries" [B, T, Q, hidden_dim] (the normalised query features the heads read; MinVIS tracks them)};
         layers[0] comes from the learnable queries alone, layers[-1] is the final prediction."""
         if frames.dim() != 5:
             raise ValueError(f"expected frames [B, T, C, H, W], got {list(frames.shape)}")

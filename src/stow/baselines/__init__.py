@@ -1,0 +1,25 @@
+"""Baselines from the paper's comparison, built on the STOW network run one frame at a time:
+MinVIS (minvis.py) and segment-then-track with SIFT (sift.py, standing in for UCN + SIFT). Both return
+stow.track.tracker.Track lists, so results_entries and track_dataset take them as they take Tracker.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from stow.track.tracker import check_depth, prepare
+
+
+@torch.no_grad()
+def segment_frames(model, images: list[np.ndarray], input_size: tuple[int, int],
+                   depths: list[np.ndarray] | None = None) -> dict[str, Tensor]:
+    """The network's final layer with every frame decoded alone (a batch of one-frame sequences),
+    so no frame sees another whatever the weights; laid out [1, T, ...] like Tracker's."""
+    if not images:
+        raise ValueError("track() needs at least one frame")
+    check_depth(model, depths is not None)
+    frames = prepare(images, input_size, depths).to(next(model.parameters()).device)
+    final = model.eval().decode(model.encode(frames), batch=len(images), frames=1)["layers"][-1]
+    return {k: v.transpose(0, 1) for k, v in final.items()}
