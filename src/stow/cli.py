@@ -107,7 +107,7 @@ def cmd_merge(args) -> int:
 
 def cmd_demo(args) -> int:
     """Make a small dataset of each scene (unseen test objects), check it and draw it; then track
-    the tabletop sequence with the shipped weights and draw the tracks beside the ground truth."""
+    the first tabletop sequence with the shipped weights and draw the tracks."""
     from stow.data import ytvis
     from stow.data.check import check_dataset
     from stow.data.images import read_rgb
@@ -183,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stow", description="Segment and track unseen objects across discrete frames.")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", help="generate, check and draw a small dataset of each scene")
+    demo = sub.add_parser("demo", help="generate, check and draw a small dataset of each scene, and track one with the shipped weights")
     demo.add_argument("--out", type=Path, default=Path("stow-demo"))
     demo.add_argument("--seed", type=int, default=0)
     demo.set_defaults(func=cmd_demo)

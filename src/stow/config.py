@@ -93,25 +93,41 @@ class Config:
         return dataclasses.asdict(self)
 
 
+VARIABLE_LENGTH = {"lr_steps"}  # tuple keys that also take a single value
+
+
 def _coerce(section, section_name: str, name: str, value):
     """Give a YAML value the type of the dataclass field it sets."""
     if name not in {f.name for f in dataclasses.fields(section)}:
         raise ValueError(f"unknown config key {section_name}.{name}")
     current = getattr(section, name)
+    if value is None:
+        return None
     if isinstance(current, tuple):
-        return tuple(value) if isinstance(value, list) else (value,)
+        if not isinstance(value, list) and name not in VARIABLE_LENGTH:
+            raise ValueError(f"config key {section_name}.{name} needs a list like {list(current)}, not {value!r}")
+        items = value if isinstance(value, list) else [value]
+        if current and type(current[0]) in (int, float):  # YAML reads 1e4 as text here too
+            items = [_coerce_number(section_name, name, type(current[0]), item) for item in items]
+        return tuple(items)
     if isinstance(current, str) or (current is None and isinstance(value, (int, float)) and not isinstance(value, bool)):
         return str(value)  # paths and names: `out=2024` is a folder, not a number
-    number = type(current) if isinstance(current, (int, float)) and not isinstance(current, bool) else None
-    if number is not None and isinstance(value, (int, float, str)) and not isinstance(value, bool):
-        try:
-            as_float = float(value)  # YAML reads 3e-4 and 1e4 (no dot) as text
-        except ValueError:
-            raise ValueError(f"config key {section_name}.{name} needs a number, not {value!r}") from None
-        if number is int and not as_float.is_integer():
-            raise ValueError(f"config key {section_name}.{name} needs a whole number, not {value!r}")
-        return number(as_float)
+    if isinstance(current, (int, float)) and not isinstance(current, bool):
+        return _coerce_number(section_name, name, type(current), value)
     return value
+
+
+def _coerce_number(section_name: str, name: str, number: type, value):
+    """`value` as an int or float; YAML reads 3e-4 and 1e4 (no dot) as text."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise ValueError(f"config key {section_name}.{name} needs a number, not {value!r}")
+    try:
+        as_float = float(value)
+    except ValueError:
+        raise ValueError(f"config key {section_name}.{name} needs a number, not {value!r}") from None
+    if number is int and not as_float.is_integer():
+        raise ValueError(f"config key {section_name}.{name} needs a whole number, not {value!r}")
+    return number(as_float)
 
 
 def _apply(config: Config, sections, where: str) -> Config:

@@ -27,18 +27,21 @@ def encode_mask(mask: np.ndarray) -> dict:
     return {"size": [int(s) for s in rle["size"]], "counts": rle["counts"].decode("ascii")}
 
 
+def coco_rle(rle: dict) -> dict:
+    """The form pycocotools' functions take, from a JSON RLE (compressed text or uncompressed counts)."""
+    if isinstance(rle["counts"], list):
+        return mask_utils.frPyObjects(rle, *rle["size"])
+    return {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
+
+
 def decode_mask(rle: dict) -> np.ndarray:
     """Binary HxW mask (bool) of a compressed or uncompressed RLE."""
-    if isinstance(rle["counts"], list):
-        rle = mask_utils.frPyObjects(rle, *rle["size"])
-    else:
-        rle = {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
-    return mask_utils.decode(rle).astype(bool)
+    return mask_utils.decode(coco_rle(rle)).astype(bool)
 
 
 def mask_area_and_box(rle: dict) -> tuple[int, list[float]]:
-    """Area (pixels) and [x, y, w, h] box of a compressed RLE as `encode_mask` writes it."""
-    encoded = {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
+    """Area (pixels) and [x, y, w, h] box of an RLE."""
+    encoded = coco_rle(rle)
     return int(mask_utils.area(encoded)), [float(v) for v in mask_utils.toBbox(encoded)]
 
 

@@ -14,6 +14,7 @@ from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
+from stow.data import ytvis
 from stow.eval.vis_ap import check_inputs
 
 
@@ -24,8 +25,7 @@ def _frame_annotations(tracks: list[dict], image_ids: dict, with_score: bool) ->
         for t, rle in enumerate(track["segmentations"]):
             if rle is None:
                 continue
-            encoded = {"size": rle["size"], "counts": rle["counts"].encode("ascii")} \
-                if isinstance(rle["counts"], str) else mask_utils.frPyObjects(rle, *rle["size"])
+            encoded = ytvis.coco_rle(rle)
             ann = {"id": len(out) + 1, "image_id": image_ids[track["video_id"], t], "category_id": track["category_id"],
                    "segmentation": encoded, "area": float(mask_utils.area(encoded)),
                    "bbox": [float(v) for v in mask_utils.toBbox(encoded)], "iscrowd": 0}

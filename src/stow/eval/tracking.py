@@ -14,6 +14,7 @@ from collections import defaultdict
 import numpy as np
 from pycocotools import mask as mask_utils
 
+from stow.data import ytvis
 from stow.eval.vis_ap import check_inputs
 
 DEFAULT_SCORE_THRESHOLD = 0.5
@@ -30,11 +31,6 @@ def _metric_classes():
     return HOTA(), CLEAR(dict(quiet)), Identity(dict(quiet))
 
 
-def _encoded(rle: dict) -> dict:
-    if isinstance(rle["counts"], list):
-        return mask_utils.frPyObjects(rle, *rle["size"])
-    return {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
-
 
 def _frame_ids(tracks: list[dict], length: int) -> list[np.ndarray]:
     """Per frame, the ids of the tracks present there, numbered 0.. over the tracks that ever appear."""
@@ -49,8 +45,8 @@ def sequence_data(gts: list[dict], dts: list[dict], length: int) -> dict:
     gt_ids, tracker_ids = _frame_ids(gts, length), _frame_ids(dts, length)
     similarity = []
     for t in range(length):
-        g = [_encoded(track["segmentations"][t]) for track in gts if track["segmentations"][t] is not None]
-        d = [_encoded(track["segmentations"][t]) for track in dts if track["segmentations"][t] is not None]
+        g = [ytvis.coco_rle(track["segmentations"][t]) for track in gts if track["segmentations"][t] is not None]
+        d = [ytvis.coco_rle(track["segmentations"][t]) for track in dts if track["segmentations"][t] is not None]
         iou = np.asarray(mask_utils.iou(d, g, [0] * len(g)), float).reshape(len(d), len(g))
         similarity.append(iou.T)
     return {

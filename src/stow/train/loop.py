@@ -34,6 +34,7 @@ from stow.weights import save_weights
 POINTER = "checkpoint.json"
 CRITERION_PREFIX = "criterion."
 NO_DECAY = ("level_embed", "query_feat", "query_pos")  # embeddings: no weight decay (Mask2Former's recipe)
+MAX_SKIPPED_STEPS = 20  # consecutive non-finite losses tolerated under AMP before the run stops
 
 
 class TrainingStep(torch.nn.Module):
@@ -187,7 +188,8 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
         raise ValueError(f"{run} already holds a checkpoint; pass --resume to continue it, or choose another --out")
     if rank == 0:
         run.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(run / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+        if not (resume and (run / "config.yaml").exists()):  # a resume keeps the run's own config on record
+            atomic_write_text(run / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     torch.manual_seed(cfg.train.seed + rank)
 
     model = STOW.from_config(cfg.model).to(device)
@@ -208,9 +210,6 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
     loader = torch.utils.data.DataLoader(data, batch_size=cfg.train.batch_size, shuffle=sampler is None, sampler=sampler,
                                          collate_fn=collate, num_workers=cfg.train.workers,
                                          drop_last=len(data) >= cfg.train.batch_size * world)
-    if len(loader) == 0:
-        raise ValueError(f"{cfg.train.data} has {len(data)} videos: too few for batch_size {cfg.train.batch_size} "
-                         f"on {world} processes")
     trainer = DistributedDataParallel(step) if world > 1 else step
     parameters = [p for group in optimizer.param_groups for p in group["params"]]
     log, val_log = CsvLog(run / "log.csv"), CsvLog(run / "val.csv")
@@ -220,7 +219,7 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
 
     bar = tqdm(total=cfg.train.iterations, initial=done, unit="it", disable=not progress or rank != 0, desc="train")
     epoch, batches, start = done // max(1, len(loader)), None, time.perf_counter()
-    iteration = done
+    iteration, non_finite = done, 0
     while iteration < cfg.train.iterations:
         if batches is None:
             if sampler is not None:
@@ -234,7 +233,9 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
         with torch.autocast(device.type, dtype=torch.float16, enabled=use_amp):
             losses = trainer(frames, _to(batch["targets"], device))
         total = losses["total"].item()
-        if not math.isfinite(total) and not use_amp:  # under AMP the scaler skips such steps itself
+        non_finite = 0 if math.isfinite(total) else non_finite + 1
+        # under AMP the scaler skips an overflowing step itself; a loss that stays non-finite is a real failure
+        if non_finite > (MAX_SKIPPED_STEPS if use_amp else 0):
             raise RuntimeError(f"the loss became {total} at iteration {iteration}; lower train.lr")
         optimizer.zero_grad(set_to_none=True)
         scaler.scale(losses["total"]).backward()
