@@ -4,6 +4,7 @@ checkpoint, and two CPU processes train together under torchrun (gloo)."""
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -73,7 +74,8 @@ def test_killed_run_resumes_from_its_checkpoint(tabletop_dir, tmp_path):
     proc.wait()
     saved = checkpoint_iteration(tmp_path)
     assert saved % 5 == 0 and saved < 400
-    assert len(list((tmp_path / "checkpoints").glob("*.safetensors"))) == 1  # older checkpoints are removed
+    pointer = json.loads((tmp_path / "checkpoint.json").read_text())
+    assert (tmp_path / "checkpoints" / pointer["weights"]).is_file() and (tmp_path / "checkpoints" / pointer["state"]).is_file()
     short = [a if not a.startswith("train.iterations=") else f"train.iterations={saved + 3}" for a in args]
     refused = _stow_train(*short)
     assert refused.wait() == 1 and b"--resume" in refused.stderr.read()
@@ -82,6 +84,7 @@ def test_killed_run_resumes_from_its_checkpoint(tabletop_dir, tmp_path):
     iterations = [int(r["iteration"]) for r in _rows(tmp_path / "log.csv")]
     assert iterations == list(range(1, saved + 4))  # rows past the checkpoint were redone, not repeated
     assert (tmp_path / "weights.safetensors").is_file()
+    assert len(list((tmp_path / "checkpoints").glob("*.safetensors"))) == 1  # older checkpoints are removed
 
 
 def test_optimizer_groups_follow_the_recipe():
