@@ -174,7 +174,8 @@ def cmd_eval(args) -> int:
 
     from stow.eval.evaluate import evaluate, format_table
 
-    metrics = evaluate(args.gt, args.results, score_threshold=args.score_threshold)
+    options = {} if args.score_threshold is None else {"score_threshold": args.score_threshold}
+    metrics = evaluate(args.gt, args.results, **options)  # the evaluator owns the default threshold
     print(json.dumps(metrics, indent=2) if args.json else format_table(metrics))
     return 0
 
@@ -217,8 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="score a results file: video AP (YouTube-VIS), image AP, HOTA/IDF1")
     ev.add_argument("--gt", type=Path, required=True, help="YouTube-VIS ground-truth annotations file")
     ev.add_argument("--results", type=Path, required=True, help="YouTube-VIS results file (e.g. from stow track)")
-    ev.add_argument("--score-threshold", type=float, default=0.5,
-                    help="tracking metrics keep only predictions scoring at least this (AP ranks them all)")
+    ev.add_argument("--score-threshold", type=float,
+                    help="tracking metrics keep only predictions scoring at least this (default 0.5; AP ranks them all)")
     ev.add_argument("--json", action="store_true", help="print the figures as JSON (fractions) instead of a table")
     ev.set_defaults(func=cmd_eval)
 

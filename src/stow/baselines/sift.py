@@ -31,12 +31,16 @@ def count_matches(query: np.ndarray, reference: np.ndarray, ratio: float = 0.75)
     return int((nearest[:, 0] < ratio * nearest[:, 1]).sum())
 
 
+def check_rule(rule: str) -> None:
+    if rule not in RULES:
+        raise ValueError(f"rule must be one of {RULES}, not {rule!r}")
+
+
 def assign(counts: np.ndarray, min_matches: int = 5, rule: str = "hungarian") -> np.ndarray:
     """counts [tracks, masks] of matches -> for each mask the track it continues, or -1 for a new
     track. Pairs under min_matches are never linked; "hungarian" maximises the total count of the
     linked pairs, "greedy" links the largest remaining count first."""
-    if rule not in RULES:
-        raise ValueError(f"rule must be one of {RULES}, not {rule!r}")
+    check_rule(rule)
     counts = np.asarray(counts)
     allowed = counts >= min_matches
     linked = np.full(counts.shape[1], -1, dtype=np.int64)
@@ -88,8 +92,7 @@ class SiftTracker:
 
     def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6, min_matches: int = 5,
                  rule: str = "hungarian", ratio: float = 0.75):
-        if rule not in RULES:
-            raise ValueError(f"rule must be one of {RULES}, not {rule!r}")
+        check_rule(rule)  # fail at construction, not at the first sequence
         self.model, self.input_size, self.delta_score = model.eval(), input_size, delta_score
         self.min_matches, self.rule, self.ratio = min_matches, rule, ratio
 
