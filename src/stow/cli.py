@@ -180,6 +180,23 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_benchmark(args) -> int:
+    import shlex
+
+    from stow.benchmark.methods import parse_methods
+    from stow.benchmark.report import write_report
+    from stow.benchmark.run import run_benchmark
+
+    scene = args.scene
+    summary = run_benchmark(
+        scene, parse_methods(args.methods), args.config or Path(f"configs/cpu-{scene}.yaml"),
+        args.train_data or Path(f"data/{scene}-train"), args.test_data or Path(f"data/{scene}-test"), args.runs,
+        args.results, args.overrides, args.iterations, command=shlex.join(["stow", *args.argv]),
+        progress=not args.quiet)
+    print(f"wrote {summary} and {write_report(args.results, args.report, args.images)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stow", description="Segment and track unseen objects across discrete frames.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -223,6 +240,24 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", action="store_true", help="print the figures as JSON (fractions) instead of a table")
     ev.set_defaults(func=cmd_eval)
 
+    bench = sub.add_parser("benchmark", help="train every method of the paper's comparison on one scene, track its "
+                                             "test split and write docs/results.md")
+    bench.add_argument("--scene", choices=["tabletop", "shelf"], required=True)
+    bench.add_argument("--methods", help="comma-separated subset, in this order, of: stow, stow-single-frame, "
+                                         "stow-latest-member, minvis, mask2former-video, vita, sift (default all)")
+    bench.add_argument("--config", type=Path, help="the scene's config every method starts from "
+                                                   "(default configs/cpu-SCENE.yaml)")
+    bench.add_argument("--train-data", type=Path, help="default data/SCENE-train")
+    bench.add_argument("--test-data", type=Path, help="default data/SCENE-test")
+    bench.add_argument("--iterations", type=int, help="training budget of every method (lr steps scale with it)")
+    bench.add_argument("--runs", type=Path, default=Path("runs/benchmark"), help="training runs and results, reused")
+    bench.add_argument("--results", type=Path, default=Path("docs/results"), help="folder of per-scene summaries")
+    bench.add_argument("--report", type=Path, default=Path("docs/results.md"))
+    bench.add_argument("--images", type=Path, default=Path("docs/images"), help="where the PR-curve plots go")
+    bench.add_argument("--quiet", action="store_true")
+    bench.add_argument("overrides", nargs="*", help="config overrides for every method, e.g. train.frames=3")
+    bench.set_defaults(func=cmd_benchmark)
+
     data = sub.add_parser("data", help="check, draw or merge datasets").add_subparsers(dest="data_command", required=True)
     check = data.add_parser("check", help="validate a YouTube-VIS dataset folder and summarise it")
     check.add_argument("dir", type=Path)
@@ -246,7 +281,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv  # recorded by commands that write down how their figures were made
     try:
         return args.func(args)
     except KeyboardInterrupt:

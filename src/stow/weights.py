@@ -38,9 +38,15 @@ def read_metadata(path: str | Path) -> dict[str, str]:
     return metadata
 
 
+def input_size(path: str | Path) -> tuple[int, int]:
+    """(width, height) the network of a weights file was trained at."""
+    width, height = (int(v) for v in read_metadata(path).get("input_size", "320x240").split("x"))
+    return width, height
+
+
 def load_model(path: str | Path, device: str | torch.device = "cpu"):
     """Rebuild the network described by a weights file and load its weights (strictly)."""
-    from stow.model.stow import STOW
+    from stow.model import build_model
 
     metadata = read_metadata(path)
     try:
@@ -48,7 +54,7 @@ def load_model(path: str | Path, device: str | torch.device = "cpu"):
     except TypeError as e:
         raise ValueError(f"{path} describes a network this version of stow cannot build ({e})") from e
     cfg.pretrained = False  # the file holds every weight; no ImageNet file needed
-    model = STOW.from_config(cfg)
+    model = build_model(cfg)
     state = load_file(str(path))
     model_keys = set(model.state_dict())
     missing = model_keys - set(state)

@@ -1,5 +1,6 @@
-"""Baselines from the paper's comparison, built on the STOW network run one frame at a time:
-MinVIS (minvis.py) and segment-then-track with SIFT (sift.py, standing in for UCN + SIFT). Both return
+"""Trackers of the paper's baselines. Two run the STOW network one frame at a time: MinVIS
+(minvis.py) and segment-then-track with SIFT (sift.py, standing in for UCN + SIFT). The video-query
+networks Mask2Former-video and VITA (stow.model) are read out by video_queries.py. All return
 stow.track.tracker.Track lists, so results_entries and track_dataset take them as they take Tracker.
 """
 

@@ -156,8 +156,8 @@ def _mean(values: list[np.ndarray]) -> float:
     return float(np.mean(values)) if values else -1.0
 
 
-def video_ap(gt: dict, results: list) -> dict:
-    """AP (IoU 0.50:0.95), AP50, AP75, APs/APm/APl and AR1/AR10/AR100 of a YouTube-VIS results list."""
+def _curves(gt: dict, results: list) -> dict:
+    """{(area range, max detections): [(precision, recall) per category with ground truth]}."""
     check_inputs(gt, results)
     shapes = {v["id"]: (v["height"], v["width"]) for v in gt["videos"]}
     tracks = {"gt": defaultdict(list), "dt": defaultdict(list)}
@@ -173,6 +173,22 @@ def video_ap(gt: dict, results: list) -> dict:
                 pr = _precision_recall([e[a] for e in evals], m)
                 if pr is not None:
                     per_range[name, m].append(pr)
+    return per_range
+
+
+def precision_recall_curve(gt: dict, results: list) -> dict[str, list[float]]:
+    """The interpolated precision at each of the 101 recall points, at IoU 0.5 ("AP50") and averaged
+    over IoU 0.50:0.95 ("AP"), mean over categories; the areas under these curves are AP50 and AP."""
+    curves = [p for p, _ in _curves(gt, results)["all", MAX_DETS[-1]]]
+    if not curves:
+        return {"recall": RECALL_POINTS.tolist(), "AP50": [], "AP": []}
+    mean = np.mean(curves, axis=0)
+    return {"recall": RECALL_POINTS.tolist(), "AP50": mean[0].tolist(), "AP": mean.mean(axis=0).tolist()}
+
+
+def video_ap(gt: dict, results: list) -> dict:
+    """AP (IoU 0.50:0.95), AP50, AP75, APs/APm/APl and AR1/AR10/AR100 of a YouTube-VIS results list."""
+    per_range = _curves(gt, results)
     best = MAX_DETS[-1]
     return {
         "AP": _mean([p for p, _ in per_range["all", best]]),

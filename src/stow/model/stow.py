@@ -1,6 +1,7 @@
 """The STOW network: per-frame encoding (backbone + pixel decoder), then a decoder over all frames.
 
-The two halves are separate so an online tracker can encode each new frame once, cache its
+SegmentationNetwork holds the per-frame half, which the video baselines (Mask2Former-video, VITA)
+share, so every method of the comparison runs on the same backbone and pixel decoder. The two halves are separate so an online tracker can encode each new frame once, cache its
 features and rerun only the decoder over every frame seen so far. Output masks are logits at
 stride 4: ceil(H / 4) x ceil(W / 4), exactly H/4 x W/4 when 4 divides the size; no padding.
 """
@@ -35,17 +36,18 @@ class FrameFeatures:
         )
 
 
-class STOW(nn.Module):
+class SegmentationNetwork(nn.Module):
+    """Backbone and pixel decoder, run on each frame alone; subclasses decode the frames of a sequence."""
+
     def __init__(self, cfg: ModelConfig | None = None):
         super().__init__()
         self.cfg = cfg = cfg or ModelConfig()
         self.backbone = build_backbone(cfg)
         self.pixel_decoder = PixelDecoder(self.backbone.channels, cfg.hidden_dim, cfg.mask_dim, cfg.nheads,
                                           cfg.dim_feedforward, cfg.enc_layers, cfg.enc_points, cfg.dropout)
-        self.decoder = QueryDecoder(cfg)
 
     @classmethod
-    def from_config(cls, cfg: ModelConfig) -> STOW:
+    def from_config(cls, cfg: ModelConfig):
         return cls(cfg)
 
     def encode(self, images: Tensor) -> FrameFeatures:
@@ -54,6 +56,22 @@ class STOW(nn.Module):
             raise ValueError(f"expected images [N, {self.cfg.in_channels}, H, W], got {list(images.shape)}")
         mask_features, multi_scale = self.pixel_decoder(self.backbone(normalise_images(images)))
         return FrameFeatures(mask_features, tuple(multi_scale))
+
+    def decode(self, features: FrameFeatures, batch: int, frames: int) -> dict:
+        raise NotImplementedError
+
+    def forward(self, frames: Tensor) -> dict:
+        """frames [B, T, C, H, W] -> the subclass's decode output."""
+        if frames.dim() != 5:
+            raise ValueError(f"expected frames [B, T, C, H, W], got {list(frames.shape)}")
+        b, t = frames.shape[:2]
+        return self.decode(self.encode(frames.flatten(0, 1)), batch=b, frames=t)
+
+
+class STOW(SegmentationNetwork):
+    def __init__(self, cfg: ModelConfig | None = None):
+        super().__init__(cfg)
+        self.decoder = QueryDecoder(self.cfg)
 
     def decode(self, features: FrameFeatures | Sequence[FrameFeatures], batch: int = 1,
                frames: int | None = None) -> dict[str, list[dict[str, Tensor]]]:
@@ -73,8 +91,5 @@ class STOW(nn.Module):
         "masks" [B, T, Q, ceil(H/4), ceil(W/4)] (logits), "track" [B, T, Q, track_dim] (unit norm),
         "queries" [B, T, Q, hidden_dim] (the normalised query features the heads read; MinVIS tracks them)};
         layers[0] comes from the learnable queries alone, layers[-1] is the final prediction."""
-        if frames.dim() != 5:
-            raise ValueError(f"expected frames [B, T, C, H, W], got {list(frames.shape)}")
-        b, t = frames.shape[:2]
-        return self.decode(self.encode(frames.flatten(0, 1)), batch=b, frames=t)
+        return super().forward(frames)
 

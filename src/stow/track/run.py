@@ -15,16 +15,14 @@ from stow.data.images import read_depth, read_rgb
 from stow.fileio import atomic_write_text
 from stow.track.tracker import Track, Tracker
 from stow.viz import overlay, save_png
-from stow.weights import load_model, read_metadata
+from stow.weights import input_size, load_model
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 
 
 def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker:
     """A Tracker for a weights file, at the input size the network was trained with."""
-    size = read_metadata(weights).get("input_size", "320x240")
-    width, height = (int(v) for v in size.split("x"))
-    return Tracker(load_model(weights, device), (width, height), **options)
+    return Tracker(load_model(weights, device), input_size(weights), **options)
 
 
 def frame_paths(source: str) -> list[Path]:

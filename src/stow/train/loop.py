@@ -27,8 +27,10 @@ from stow.config import Config
 from stow.data import ytvis
 from stow.data.dataset import SequenceDataset, collate
 from stow.fileio import atomic_write, atomic_write_text
-from stow.model.stow import STOW
+from stow.model import build_model
+from stow.model.stow import SegmentationNetwork
 from stow.train.losses import STOWCriterion
+from stow.train.video_losses import VideoCriterion, VITACriterion
 from stow.weights import save_weights
 
 POINTER = "checkpoint.json"
@@ -41,15 +43,24 @@ class TrainingStep(torch.nn.Module):
     """Network and criterion in one module, so DDP also averages the criterion's learnable
     temperature across processes."""
 
-    def __init__(self, model: STOW, criterion: STOWCriterion):
+    def __init__(self, model: SegmentationNetwork, criterion: torch.nn.Module):
         super().__init__()
         self.model, self.criterion = model, criterion
 
     def forward(self, frames: torch.Tensor, targets: list) -> dict[str, torch.Tensor]:
         outputs = self.model(frames)
         with torch.autocast(frames.device.type, enabled=False):  # losses in full precision
-            outputs = {"layers": [{k: v.float() for k, v in layer.items()} for layer in outputs["layers"]]}
+            outputs = {key: [{k: v.float() for k, v in layer.items()} for layer in layers]
+                       for key, layers in outputs.items()}
             return self.criterion(outputs, targets)
+
+
+CRITERIA = {"stow": STOWCriterion, "mask2former_video": VideoCriterion, "vita": VITACriterion}
+
+
+def build_criterion(cfg: Config) -> torch.nn.Module:
+    """The objective that fits the network: STOW's, or the video baselines' clip-level one."""
+    return CRITERIA[cfg.model.architecture](cfg.loss)
 
 
 def lr_factor(iteration: int, cfg) -> float:
@@ -123,7 +134,7 @@ def load_checkpoint(run: Path, step: TrainingStep, optimizer, scheduler, scaler)
     return int(state["iteration"])
 
 
-def _optimizer(model: STOW, criterion: STOWCriterion, cfg) -> torch.optim.AdamW:
+def _optimizer(model: SegmentationNetwork, criterion: torch.nn.Module, cfg) -> torch.optim.AdamW:
     """AdamW with the backbone at a lower learning rate, and no weight decay on norms, biases,
     embeddings and the learnable temperature."""
     groups: dict[tuple[bool, bool], list] = {}
@@ -192,8 +203,8 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
             atomic_write_text(run / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     torch.manual_seed(cfg.train.seed + rank)
 
-    model = STOW.from_config(cfg.model).to(device)
-    criterion = STOWCriterion(cfg.loss).to(device)
+    model = build_model(cfg.model).to(device)
+    criterion = build_criterion(cfg).to(device)
     step = TrainingStep(model, criterion).to(device)
     optimizer = _optimizer(model, criterion, cfg.train)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: lr_factor(it, cfg.train))

@@ -43,7 +43,8 @@ class HungarianMatcher:
         gt_masks: torch.Tensor,
         generator: torch.Generator | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(query_idx, gt_idx) for logits [Q, 2] (0 = object), mask_logits [Q, h, w] and gt_masks [n, H, W].
+        """(query_idx, gt_idx) for logits [Q, 2] (0 = object), mask_logits [Q, h, w] and gt_masks [n, H, W],
+        or clips: mask_logits [Q, T, h, w] and gt_masks [n, T, H, W] (the same points in every frame).
 
         Both mask sets are scored on the same random points, so resolutions may differ. Indices are
         LongTensors on the logits' device, sorted by query; n = 0 gives two empty ones.
@@ -53,8 +54,8 @@ class HungarianMatcher:
             empty = torch.empty(0, dtype=torch.long, device=device)
             return empty, empty.clone()
         coords = torch.rand(1, self.num_points, 2, device=device, generator=generator)
-        pred = point_sample(mask_logits.float(), coords.expand(mask_logits.shape[0], -1, -1))
-        gt = point_sample(gt_masks.to(device).float(), coords.expand(gt_masks.shape[0], -1, -1))
+        pred = point_sample(mask_logits.float(), coords.expand(mask_logits.shape[0], -1, -1)).flatten(1)
+        gt = point_sample(gt_masks.to(device).float(), coords.expand(gt_masks.shape[0], -1, -1)).flatten(1)
         cost = (
             -self.cost_class * logits.float().softmax(-1)[:, :1]
             + self.cost_mask * pairwise_bce(pred, gt)

@@ -1,0 +1,43 @@
+"""Tracks of the video-query baselines (Mask2Former-video, VITA): the network runs once over the
+whole sequence and each video query is one track, so identity needs no association step. A
+track's score is its query's object probability; its mask in a frame is where the mask probability
+exceeds 0.5, or None where that is empty. Queries with no mask in any frame are left out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from stow.track.tracker import Track, check_depth, prepare
+
+
+def query_tracks(scores: np.ndarray, masks: list[np.ndarray]) -> list[Track]:
+    """scores [Q] and per frame bool masks [Q, H, W] -> one Track per query that has a mask in some
+    frame, numbered in order of first appearance (ties by score)."""
+    per_query = [[frame[q] if frame[q].any() else None for frame in masks] for q in range(len(scores))]
+    seen = [q for q, track in enumerate(per_query) if any(m is not None for m in track)]
+    seen.sort(key=lambda q: (next(t for t, m in enumerate(per_query[q]) if m is not None), -scores[q]))
+    return [Track(id=i + 1, score=float(scores[q]), masks=per_query[q]) for i, q in enumerate(seen)]
+
+
+class VideoQueryTracker:
+    def __init__(self, model, input_size: tuple[int, int]):
+        if model.cfg.architecture not in ("mask2former_video", "vita"):
+            raise ValueError(f"video-query tracking needs Mask2Former-video or VITA weights, not {model.cfg.architecture!r}")
+        self.model, self.input_size = model.eval(), input_size
+        self.device = next(model.parameters()).device
+
+    @torch.no_grad()
+    def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
+        if not images:
+            raise ValueError("track() needs at least one frame")
+        check_depth(self.model, depths is not None)
+        frames = prepare(images, self.input_size, depths).to(self.device)[None]
+        final = self.model(frames)["video_layers"][-1]
+        scores = final["logits"][0].float().softmax(-1)[:, 0].cpu().numpy()
+        masks = [F.interpolate(final["masks"][0, t][None].float(), size=image.shape[:2], mode="bilinear",
+                               align_corners=False)[0].cpu().numpy() > 0.0  # logit 0 = probability 0.5
+                 for t, image in enumerate(images)]
+        return query_tracks(scores, masks)

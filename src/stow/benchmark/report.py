@@ -1,0 +1,152 @@
+"""docs/results.md and the precision-recall plots, written only from the RESULTS/SCENE.json files
+that `stow benchmark` records, so that no number in the report is typed by hand."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from stow.benchmark.methods import METHODS, PAPER_SOURCES
+from stow.fileio import atomic_write_text
+
+SCENES = ("shelf", "tabletop")  # the paper's column order
+TABLE_ONE = ("minvis", "mask2former-video", "vita", "sift", "stow")
+ABLATION = ("stow-single-frame", "stow", "stow-latest-member")
+
+
+def percent(value) -> str:
+    return "-" if value is None or value < 0 else f"{100 * value:.1f}"
+
+
+def paper(name: str, key: str, index: int) -> str:
+    figures = METHODS[name].paper.get(key) if name in METHODS else None
+    return "-" if figures is None else f"{figures[index]:.1f}"
+
+
+def _ours(summaries: dict, scene: str, name: str, group: str, metric: str) -> str:
+    method = summaries.get(scene, {}).get("methods", {}).get(name)
+    return "-" if method is None else percent(method["metrics"][group][metric])
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def _title(summaries: dict, name: str) -> str:
+    for summary in summaries.values():
+        if name in summary["methods"]:
+            return summary["methods"][name]["title"]
+    return METHODS[name].title
+
+
+def _present(summaries: dict, names) -> list[str]:
+    return [n for n in names if any(n in s["methods"] for s in summaries.values())]
+
+
+def plot_curves(summary: dict, path: Path) -> Path:
+    """Interpolated precision against recall at IoU 0.5 and averaged over 0.50:0.95, one line per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no display
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharey=True)
+    for axis, key, label in ((axes[0], "AP50", "IoU 0.5"), (axes[1], "AP", "mean over IoU 0.50:0.95")):
+        for name, method in summary["methods"].items():
+            curve = method["curve"]
+            if curve[key]:
+                value = method["metrics"]["video"]["AP50" if key == "AP50" else "AP"]
+                axis.plot(curve["recall"], curve[key], label=f"{method['title']} ({percent(value)})")
+        axis.set(title=f"{summary['scene']}: video precision-recall, {label}", xlabel="recall", xlim=(0, 1),
+                 ylim=(0, 1.02))
+        axis.grid(alpha=0.3)
+    axes[0].set_ylabel("interpolated precision")
+    axes[1].legend(fontsize=7, loc="upper right")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
+
+
+def write_report(results_dir: Path, report: Path, images: Path) -> Path:
+    """Gather every scene's summary in results_dir into `report`, with one PR plot per scene in `images`."""
+    summaries = {p.stem: json.loads(p.read_text()) for p in sorted(Path(results_dir).glob("*.json"))}
+    if not summaries:
+        raise FileNotFoundError(f"no benchmark summaries in {results_dir}; run stow benchmark first")
+    scenes = [s for s in SCENES if s in summaries] + [s for s in summaries if s not in SCENES]
+    lines = ["# Results: STOW and the paper's baselines on stow's synthetic data", "",
+             "Every number below was written by `stow benchmark` from its files in "
+             f"`{Path(results_dir).as_posix()}/`; rerun the commands at the end to remake it. Ours are on the "
+             "synthetic test split (unseen objects) at the stated small CPU budget. The paper's figures (ResNet-50, "
+             "2,000 tabletop / 10,000 shelf training sequences, Table 1 on real data) are printed beside them for "
+             "reference: they are not like for like.", ""]
+    for scene in scenes:
+        b = summaries[scene]["budget"]
+        lines.append(f"- **Budget, {scene}:** every method trained {b['iterations']} iterations of {b['batch_size']} "
+                     f"sequence x {b['frames']} frames at {b['size'][0]}x{b['size'][1]} ({b['images']} images), "
+                     f"{b['backbone']} backbone, lr {b['lr']:g} (steps at {b['lr_steps']}), seed {b['seed']}.")
+    lines.append("")
+
+    lines += ["## Table 1: video AP per scene", ""]
+    header = ["method"] + [f"{s} {m}" for s in scenes for m in ("AP@all", "AP@0.5")] + \
+             [f"paper {s} {m}" for s in SCENES for m in ("AP@all", "AP@0.5")]
+    rows = [[_title(summaries, n)] + [_ours(summaries, s, n, "video", m) for s in scenes for m in ("AP", "AP50")]
+            + [paper(n, f"{s}_real", i) for s in SCENES for i in (0, 1)] for n in _present(summaries, TABLE_ONE)]
+    lines += _table(header, rows) + ["", f"Paper columns: {PAPER_SOURCES['shelf_real']}; "
+                                         f"{PAPER_SOURCES['tabletop_real']}.", ""]
+
+    lines += ["## Ablation: multi-frame attention and the associator's similarity rule", ""]
+    rows = [[_title(summaries, n)] + [_ours(summaries, s, n, "video", m) for s in scenes for m in ("AP", "AP50")]
+            + [paper(n, f"{s}_real", i) for s in SCENES for i in (0, 1)] for n in _present(summaries, ABLATION)]
+    lines += _table(header, rows) + [""]
+
+    lines += ["## Image AP against video AP (the paper's appendix table, synthetic only)", "",
+              "Image AP scores every frame on its own (COCO mask AP), so it measures segmentation; video AP "
+              "also needs each object's identity kept across frames.", ""]
+    header = ["method"] + [f"{s} {g} {m}" for s in scenes for g in ("video", "image") for m in ("AP@all", "AP@0.5")] + \
+             ["paper syn. tabletop video AP@all", "AP@0.5", "paper syn. tabletop image AP@all", "AP@0.5"]
+    rows = [[_title(summaries, n)] + [_ours(summaries, s, n, g, m) for s in scenes for g in ("video", "image")
+                                      for m in ("AP", "AP50")]
+            + [paper(n, "tabletop_syn", 0), paper(n, "tabletop_syn", 1), paper(n, "tabletop_syn_image", 0),
+               paper(n, "tabletop_syn_image", 1)] for n in _present(summaries, TABLE_ONE + ABLATION[:1] + ABLATION[2:])]
+    lines += _table(header, rows) + ["", f"Paper columns: {PAPER_SOURCES['tabletop_syn']}; "
+                                         f"{PAPER_SOURCES['tabletop_syn_image']}.", ""]
+
+    lines += ["## Tracking metrics (beyond the paper)", "",
+              "HOTA, DetA and AssA (averaged over trackeval's localisation thresholds), IDF1 and ID switches, via "
+              "trackeval, on the tracks scoring at least the evaluator's default threshold; AR10 from the video AP "
+              "evaluation; seconds per test video on this machine's CPU, reading the images included.", ""]
+    header = ["scene", "method", "HOTA", "DetA", "AssA", "IDF1", "IDSW", "AR10", "s per video"]
+    rows = []
+    for s in scenes:
+        for n, m in summaries[s]["methods"].items():
+            t = m["metrics"]["tracking"]
+            rows.append([s, m["title"], percent(t["HOTA"]), percent(t["DetA"]), percent(t["AssA"]), percent(t["IDF1"]),
+                         str(t["IDSW"]), percent(m["metrics"]["video"]["AR10"]), f"{m['seconds_per_video']:.2f}"])
+    lines += _table(header, rows) + [""]
+
+    lines += ["## Precision-recall curves", ""]
+    for s in scenes:
+        png = plot_curves(summaries[s], Path(images) / f"pr-{s}.png")
+        lines += [f"![{s} precision-recall]({Path(os.path.relpath(png, report.parent)).as_posix()})", ""]
+
+    lines += ["## How each number was made", ""]
+    for s in scenes:
+        summary = summaries[s]
+        lines += [f"### {s}", "", "```", summary["command"] or f"stow benchmark --scene {s}"]
+        lines += [summary[k]["command"] for k in ("train_data", "test_data") if "command" in summary[k]]
+        lines += ["```", "",
+                  f"Training data: {summary['train_data']['videos']} videos, {summary['train_data']['frames']} frames; "
+                  f"test data: {summary['test_data']['videos']} videos, {summary['test_data']['frames']} frames, "
+                  f"{summary['test_data']['tracks']} object tracks. Config `{summary['config']}` with "
+                  f"`{' '.join(summary['overrides']) or 'no overrides'}` for every method, then:", ""]
+        for n, m in summary["methods"].items():
+            options = ", ".join(f"{k}={v}" for k, v in m["tracker_options"].items())
+            lines.append(f"- {m['title']}: run `{m['run']}` (`{' '.join(m['overrides']) or 'the config as it is'}`), "
+                         f"tracked by `{m['tracker']}`{' with ' + options if options else ''}.")
+        lines.append("")
+    report.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(report, "\n".join(lines))
+    return report

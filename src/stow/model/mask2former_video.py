@@ -1,0 +1,78 @@
+"""Mask2Former-video (Cheng et al., 2021), a baseline: one set of clip-level queries shared by all T
+frames. Each decoder block's masked cross-attention reads the spatio-temporal features of the whole
+clip, and a query's mask embedding meets every frame's pixel embeddings, so a query is one object
+through the clip: identity by construction, no association step.
+
+Output: {"video_layers": dec_layers + 1 dicts of "logits" [B, Q, 2], "masks" [B, T, Q, h, w]
+(logits) and "queries" [B, Q, C]}; video_layers[0] comes from the learnable queries alone.
+Frames carry no temporal position, so a network trained on T-frame clips runs on clips of any length.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from stow.model.decoder import DecoderBlock
+from stow.model.heads import mlp
+from stow.model.pixel_decoder import sine_positions
+from stow.model.stow import FrameFeatures, SegmentationNetwork
+
+
+class VideoHeads(nn.Module):
+    """Existence logits per video query and its mask logits in every frame."""
+
+    def __init__(self, hidden_dim: int, mask_dim: int):
+        super().__init__()
+        self.norm = nn.LayerNorm(hidden_dim)
+        self.existence = nn.Linear(hidden_dim, 2)  # index 0 = object, 1 = no-object
+        self.mask_embed = mlp(hidden_dim, mask_dim)
+
+    def forward(self, queries: Tensor, pixel_embeddings: Tensor) -> dict[str, Tensor]:
+        """queries [B, Q, C], pixel_embeddings [B, T, mask_dim, h, w] -> logits [B, Q, 2],
+        masks [B, T, Q, h, w], queries [B, Q, C] (normalised)."""
+        x = self.norm(queries)
+        masks = torch.einsum("bqc,btchw->btqhw", self.mask_embed(x), pixel_embeddings)
+        return {"logits": self.existence(x), "masks": masks, "queries": x}
+
+
+def clip_attention_mask(mask_logits: Tensor, size: tuple[int, int], nheads: int) -> Tensor:
+    """Masked attention over a clip: mask_logits [B, T, Q, h, w] -> bool [B * nheads, Q, T*H*W],
+    True = blocked; a query whose mask is empty in every frame sees the whole clip."""
+    b, t, q = mask_logits.shape[:3]
+    resized = F.interpolate(mask_logits.detach().flatten(0, 1), size=size, mode="bilinear", align_corners=False)
+    blocked = (resized.sigmoid() < 0.5).unflatten(0, (b, t)).transpose(1, 2).flatten(2)
+    blocked[blocked.all(-1)] = False
+    return blocked.repeat_interleave(nheads, dim=0)
+
+
+class Mask2FormerVideo(SegmentationNetwork):
+    def __init__(self, cfg=None, num_levels: int = 3):
+        super().__init__(cfg)
+        cfg, dim = self.cfg, self.cfg.hidden_dim
+        self.query_feat = nn.Embedding(cfg.num_queries, dim)
+        self.query_pos = nn.Embedding(cfg.num_queries, dim)
+        self.level_embed = nn.Embedding(num_levels, dim)
+        self.blocks = nn.ModuleList(DecoderBlock(dim, cfg.nheads, cfg.dim_feedforward, cfg.dropout, multi_frame=False)
+                                    for _ in range(cfg.dec_layers))
+        self.heads = VideoHeads(dim, cfg.mask_dim)
+
+    def decode(self, features: FrameFeatures, batch: int, frames: int) -> dict[str, list[dict[str, Tensor]]]:
+        memories, positions, sizes = [], [], []
+        for i, m in enumerate(features.multi_scale):
+            h, w = m.shape[-2:]
+            flat = m.flatten(2).transpose(1, 2) + self.level_embed.weight[i]  # [B*T, hw, C]
+            memories.append(flat.reshape(batch, frames * h * w, -1))
+            positions.append(sine_positions(h, w, m.shape[1], m.device, m.dtype).flatten(1).T.repeat(frames, 1)[None])
+            sizes.append((h, w))
+        pixels = features.mask_features.unflatten(0, (batch, frames))
+        query_pos = self.query_pos.weight[None].expand(batch, -1, -1)
+        x = self.query_feat.weight[None].expand(batch, -1, -1)
+        predictions = [self.heads(x, pixels)]
+        for i, block in enumerate(self.blocks):
+            level = i % len(memories)
+            mask = clip_attention_mask(predictions[-1]["masks"], sizes[level], self.cfg.nheads)
+            x = block(x, query_pos, memories[level], positions[level], mask, batch, frames)
+            predictions.append(self.heads(x, pixels))
+        return {"video_layers": predictions}

@@ -1,0 +1,79 @@
+"""`stow benchmark` end to end on a tiny generated dataset: every method trains, tracks and is scored
+by the real evaluator, the report carries exactly the recorded figures, a rerun reuses the trained
+runs, and a run trained with another config is refused."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stow.benchmark.methods import METHODS, parse_methods
+from stow.benchmark.run import budget_overrides
+from stow.cli import main
+from stow.config import load_config
+from stow.data import ytvis
+from stow.eval.evaluate import evaluate
+from stow.eval.vis_ap import precision_recall_curve, video_ap
+
+TINY = ["model.pretrained=false", "model.hidden_dim=32", "model.num_queries=6", "model.nheads=2",
+        "model.dim_feedforward=64", "model.dec_layers=2", "model.mask_dim=16", "model.track_dim=16",
+        "model.object_enc_layers=1", "model.object_dec_layers=1", "loss.num_points=256", "train.size=[64,48]",
+        "train.frames=2", "train.warmup_iters=1"]
+
+
+def test_benchmark_trains_tracks_scores_and_reports_every_method(tabletop_dir, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    args = ["benchmark", "--scene", "tabletop", "--train-data", str(tabletop_dir), "--test-data", str(tabletop_dir),
+            "--iterations", "2", "--quiet", *TINY]
+    config = Path(__file__).parents[1] / "configs" / "cpu-tabletop.yaml"
+    assert main(args + ["--config", str(config)]) == 0
+    summary = json.loads(Path("docs/results/tabletop.json").read_text())
+    assert list(summary["methods"]) == list(METHODS)
+    assert summary["budget"]["iterations"] == 2 and summary["budget"]["images"] == 4
+    gt = ytvis.load(tabletop_dir / "annotations.json")
+    report = Path("docs/results.md").read_text()
+    for name, method in summary["methods"].items():
+        results = ytvis.load(Path("runs/benchmark/tabletop/results") / name / "results.json")
+        assert {r["video_id"] for r in results} <= {v["id"] for v in gt["videos"]}
+        assert method["metrics"] == json.loads(json.dumps(evaluate(gt, results)))  # the real evaluator's figures
+        assert method["title"] in report
+    stow = summary["methods"]["stow"]["metrics"]["video"]
+    assert f"| STOW | {100 * stow['AP']:.1f} | {100 * stow['AP50']:.1f} | 55.6 | 81.3 | 49.7 | 75.4 |" in report
+    assert Path("docs/images/pr-tabletop.png").stat().st_size > 10_000
+    assert "stow generate --scene tabletop --split train" in report  # how the data was made
+
+    # a rerun reuses every trained run, and another budget is refused rather than mixed in
+    weights = sorted(Path("runs/benchmark/tabletop").glob("*/weights.safetensors"))
+    assert len(weights) == 5  # stow, stow-single-frame, per-frame (MinVIS and SIFT), mask2former-video, vita
+    stamps = [w.stat().st_mtime for w in weights]
+    assert main(args + ["--config", str(config), "--methods", "stow,vita"]) == 0
+    assert [w.stat().st_mtime for w in weights] == stamps
+    assert main(args[:-len(TINY)] + ["--iterations", "3", *TINY, "--config", str(config), "--methods", "vita"]) == 1
+
+
+def test_budget_scales_the_learning_rate_steps_with_the_iterations():
+    base = load_config(None, ["train.iterations=4000", "train.lr_steps=[3500]"])
+    assert budget_overrides(base, 800) == ["train.iterations=800", "train.lr_steps=[700]"]
+    assert budget_overrides(base, None) == []
+
+
+def test_methods_are_chosen_by_name_and_unknown_ones_named():
+    assert [m.name for m in parse_methods("vita,stow")] == ["vita", "stow"]
+    with pytest.raises(ValueError, match="unknown method nope"):
+        parse_methods("stow,nope")
+
+
+def test_the_area_under_the_precision_recall_curve_is_the_ap(tabletop_dir):
+    gt = ytvis.load(tabletop_dir / "annotations.json")
+    rng = np.random.default_rng(0)
+    results = [{"video_id": a["video_id"], "category_id": 1, "score": float(rng.random()),
+                "segmentations": a["segmentations"][:2] + [None] * (len(a["segmentations"]) - 2)}
+               for a in gt["annotations"]]  # tracks cut after two frames: partial IoU, spread of AP
+    curve = precision_recall_curve(gt, results)
+    figures = video_ap(gt, results)
+    assert 0 < figures["AP"] < figures["AP50"] <= 1
+    assert np.mean(curve["AP50"]) == pytest.approx(figures["AP50"])
+    assert np.mean(curve["AP"]) == pytest.approx(figures["AP"])
