@@ -24,7 +24,7 @@ TINY = ["model.pretrained=false", "model.hidden_dim=32", "model.num_queries=6", 
         "train.frames=2", "train.warmup_iters=1"]
 
 
-def test_benchmark_trains_tracks_scores_and_reports_every_method(tabletop_dir, tmp_path, monkeypatch):
+def test_benchmark_trains_tracks_scores_and_reports_every_method(tabletop_dir, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     args = ["benchmark", "--scene", "tabletop", "--train-data", str(tabletop_dir), "--test-data", str(tabletop_dir),
             "--iterations", "2", "--quiet", *TINY]
@@ -40,8 +40,14 @@ def test_benchmark_trains_tracks_scores_and_reports_every_method(tabletop_dir, t
         assert {r["video_id"] for r in results} <= {v["id"] for v in gt["videos"]}
         assert method["metrics"] == json.loads(json.dumps(evaluate(gt, results)))  # the real evaluator's figures
         assert method["title"] in report
-    stow = summary["methods"]["stow"]["metrics"]["video"]
-    assert f"| STOW | {100 * stow['AP']:.1f} | {100 * stow['AP50']:.1f} | 55.6 | 81.3 | 49.7 | 75.4 |" in report
+    stow = summary["methods"]["stow"]["metrics"]
+    assert f"| STOW | {100 * stow['video']['AP']:.1f} | {100 * stow['video']['AP50']:.1f} | 55.6 | 81.3 | 49.7 | 75.4 |" \
+        in report  # Table 1: ours beside the paper's
+    ablation = summary["methods"]["stow-single-frame"]["metrics"]["video"]
+    assert f"| STOW without multi-frame attention | {100 * ablation['AP']:.1f} | {100 * ablation['AP50']:.1f} | " \
+        "51.8 | 78.7 | 44.4 | 68.5 |" in report
+    image = summary["methods"]["minvis"]["metrics"]["image"]
+    assert f"{100 * image['AP']:.1f} | {100 * image['AP50']:.1f} | 0.3 | 2.6 | 82.4 | 91.8 |" in report
     assert Path("docs/images/pr-tabletop.png").stat().st_size > 10_000
     assert "stow generate --scene tabletop --split train" in report  # how the data was made
 
@@ -51,7 +57,12 @@ def test_benchmark_trains_tracks_scores_and_reports_every_method(tabletop_dir, t
     stamps = [w.stat().st_mtime for w in weights]
     assert main(args + ["--config", str(config), "--methods", "stow,vita"]) == 0
     assert [w.stat().st_mtime for w in weights] == stamps
+    again = json.loads(Path("docs/results/tabletop.json").read_text())
+    assert list(again["methods"]) == list(METHODS)  # a rerun of some methods keeps the others
+    assert again["methods"]["vita"]["metrics"] == summary["methods"]["vita"]["metrics"]
+    capsys.readouterr()
     assert main(args[:-len(TINY)] + ["--iterations", "3", *TINY, "--config", str(config), "--methods", "vita"]) == 1
+    assert "holds a run trained with another config" in capsys.readouterr().err
 
 
 def test_budget_scales_the_learning_rate_steps_with_the_iterations():
@@ -69,9 +80,12 @@ def test_methods_are_chosen_by_name_and_unknown_ones_named():
 def test_the_area_under_the_precision_recall_curve_is_the_ap(tabletop_dir):
     gt = ytvis.load(tabletop_dir / "annotations.json")
     rng = np.random.default_rng(0)
-    results = [{"video_id": a["video_id"], "category_id": 1, "score": float(rng.random()),
-                "segmentations": a["segmentations"][:2] + [None] * (len(a["segmentations"]) - 2)}
-               for a in gt["annotations"]]  # tracks cut after two frames: partial IoU, spread of AP
+    results = []
+    for a in gt["annotations"]:  # each track loses a random share of its frames: IoU anywhere in (0, 1]
+        present = [t for t, m in enumerate(a["segmentations"]) if m is not None]
+        kept = set(rng.choice(present, size=int(rng.integers(1, len(present) + 1)), replace=False).tolist())
+        results.append({"video_id": a["video_id"], "category_id": 1, "score": float(rng.random()),
+                        "segmentations": [m if t in kept else None for t, m in enumerate(a["segmentations"])]})
     curve = precision_recall_curve(gt, results)
     figures = video_ap(gt, results)
     assert 0 < figures["AP"] < figures["AP50"] <= 1

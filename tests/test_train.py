@@ -112,3 +112,25 @@ def test_two_cpu_processes_train_with_ddp(tabletop_dir, tmp_path):
     assert result.returncode == 0, result.stderr.decode()[-2000:]
     assert [int(r["iteration"]) for r in _rows(tmp_path / "log.csv")] == [1, 2, 3]  # rank 0 alone logs
     assert load_model(tmp_path / "weights.safetensors").cfg.num_queries == 8
+
+
+def test_a_run_can_start_from_another_architectures_encoder(tmp_path):
+    from stow.model import build_model
+    from stow.train.loop import load_encoder
+    from stow.weights import save_weights
+
+    cfg = load_config(None, TINY_MODEL)
+    source_model = STOW.from_config(cfg.model)
+    source = save_weights(tmp_path / "stow.safetensors", source_model, cfg.model)
+    vita_cfg = load_config(None, TINY_MODEL + ["model.architecture=vita"]).model
+    vita = build_model(vita_cfg)
+    fresh = {k: v.clone() for k, v in vita.state_dict().items()}
+    load_encoder(vita, source)
+    for name, value in vita.state_dict().items():
+        if name.startswith(("backbone.", "pixel_decoder.")):
+            assert (value == source_model.state_dict()[name]).all(), name
+        else:
+            assert (value == fresh[name]).all(), name  # the decoder keeps its own initialisation
+    wider = build_model(load_config(None, TINY_MODEL + ["model.hidden_dim=48"]).model)
+    with pytest.raises(ValueError, match="does not hold this config's encoder"):
+        load_encoder(wider, source)

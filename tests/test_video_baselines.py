@@ -8,16 +8,24 @@ import numpy as np
 import pytest
 import torch
 
+from stow.baselines.minvis import MinVIS
 from stow.baselines.video_queries import VideoQueryTracker, query_tracks
 from stow.config import LossConfig, load_config
-from stow.model import Mask2FormerVideo, VITA, build_model
+from stow.data import ytvis
+from stow.data.images import read_rgb
+from stow.model import VITA, Mask2FormerVideo, build_model
+from stow.model.mask2former_video import clip_attention_mask
+from stow.track.run import load_tracker
+from stow.track.tracker import Tracker
 from stow.train.loop import train
 from stow.train.video_losses import VideoCriterion, clip_targets
 from stow.weights import load_model
 
+CLASSES = {"mask2former_video": Mask2FormerVideo, "vita": VITA}
+
 TINY = ["model.pretrained=false", "model.hidden_dim=32", "model.num_queries=8", "model.nheads=2",
         "model.dim_feedforward=64", "model.dec_layers=2", "model.mask_dim=16", "model.track_dim=16",
-        "model.multi_frame=false", "model.object_enc_layers=1", "model.object_dec_layers=2"]
+        "model.multi_frame=false", "model.object_enc_layers=1", "model.object_dec_layers=3"]
 
 
 def tiny(architecture: str):
@@ -25,17 +33,17 @@ def tiny(architecture: str):
     return build_model(load_config(None, TINY + [f"model.architecture={architecture}"]).model).eval()
 
 
-@pytest.mark.parametrize("architecture,cls", [("mask2former_video", Mask2FormerVideo), ("vita", VITA)])
-def test_video_queries_span_the_clip_and_its_frames_see_each_other(architecture, cls):
+@pytest.mark.parametrize("architecture", sorted(CLASSES))
+def test_video_queries_span_the_clip_and_its_frames_see_each_other(architecture):
     model = tiny(architecture)
-    assert isinstance(model, cls)
+    assert isinstance(model, CLASSES[architecture])
     frames = torch.rand(2, 3, 3, 64, 48)
     with torch.no_grad():
         out = model(frames)
         final = out["video_layers"][-1]
         assert final["logits"].shape == (2, 8, 2)  # one score per video query, not per frame
         assert final["masks"].shape == (2, 3, 8, 16, 12)
-        assert len(out["video_layers"]) == (3 if architecture == "mask2former_video" else 3)
+        assert len(out["video_layers"]) == (3 if architecture == "mask2former_video" else 4)  # + the queries' own
         changed = frames.clone()
         changed[0, 2] = torch.rand(3, 64, 48)  # only the last frame of the first clip
         again = model(changed)["video_layers"][-1]
@@ -43,6 +51,15 @@ def test_video_queries_span_the_clip_and_its_frames_see_each_other(architecture,
     assert torch.allclose(again["masks"][1], final["masks"][1], atol=1e-5)  # clips stay apart
     if architecture == "vita":
         assert out["layers"][-1]["logits"].shape == (2, 3, 8, 2)  # the frame decoder's own predictions
+
+
+def test_clip_attention_keys_run_frame_by_frame_then_row_by_row():
+    logits = torch.full((1, 2, 2, 2, 3), -10.0)  # B, T, Q, h, w
+    logits[0, 1, 0, 0, 2] = 10.0  # query 0 sees frame 1, row 0, column 2 only
+    blocked = clip_attention_mask(logits, (2, 3), nheads=2)
+    assert blocked.shape == (2, 2, 12)  # B * heads, Q, T * h * w
+    assert (~blocked[:, 0]).nonzero()[:, 1].tolist() == [1 * 6 + 0 * 3 + 2] * 2
+    assert not blocked[:, 1].any()  # query 1's mask is empty everywhere: it sees the whole clip
 
 
 def target(masks, ids):
@@ -119,11 +136,16 @@ def test_training_lowers_the_video_loss_and_the_weights_rebuild_the_network(arch
     for term in ("mask", "dice", "total"):
         assert np.mean([v[term] for v in values[-5:]]) < np.mean([v[term] for v in values[:5]]), term
     model = load_model(weights)
-    assert model.cfg.architecture == architecture and type(model) is type(build_model(model.cfg))
-    rng = np.random.default_rng(0)
-    images = [rng.integers(0, 255, (48, 64, 3), dtype=np.uint8) for _ in range(5)]  # longer than the clips trained on
-    tracks = VideoQueryTracker(model, (64, 48)).track(images)
-    assert all(len(t.masks) == 5 for t in tracks)
+    assert model.cfg.architecture == architecture and isinstance(model, CLASSES[architecture])
+    video = ytvis.load(tabletop_dir / "annotations.json")["videos"][0]
+    images = [read_rgb(tabletop_dir / name) for name in video["file_names"]]  # longer than the clips trained on
+    tracker = load_tracker(weights)  # picks the video-query read-out from the weights
+    assert isinstance(tracker, VideoQueryTracker)
+    tracks = tracker.track(images)
+    assert tracks and all(len(t.masks) == len(images) for t in tracks)
+    for frame_tracker in (Tracker, MinVIS):  # these read per-frame tokens of STOW's network
+        with pytest.raises(ValueError, match=f"{architecture} weights"):
+            frame_tracker(model, (64, 48))
 
 
 def test_video_query_tracker_refuses_frame_level_weights():

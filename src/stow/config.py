@@ -84,6 +84,7 @@ class TrainConfig:
     log_every: int = 10
     workers: int = 0  # data-loading worker processes
     seed: int = 0
+    init_encoder: str | None = None  # a weights file whose backbone and pixel decoder start the run (e.g. the shipped ones)
 
 
 @dataclass

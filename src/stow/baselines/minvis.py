@@ -14,7 +14,7 @@ import torch.nn.functional as F
 from scipy.optimize import linear_sum_assignment
 
 from stow.baselines import segment_frames
-from stow.track.tracker import Track
+from stow.track.tracker import Track, check_stow_network
 
 
 def match_queries(embeddings: np.ndarray) -> np.ndarray:
@@ -46,6 +46,7 @@ class MinVIS:
     any frame are left out."""
 
     def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6):
+        check_stow_network(model)
         if model.cfg.multi_frame:
             raise ValueError("MinVIS segments frames independently: use weights trained with model.multi_frame=false")
         self.model, self.input_size, self.delta_score = model.eval(), input_size, delta_score

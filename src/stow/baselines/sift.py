@@ -11,7 +11,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
 from stow.baselines import segment_frames
-from stow.track.tracker import Track, frame_tokens
+from stow.track.tracker import Track, check_stow_network, frame_tokens
 
 RULES = ("hungarian", "greedy")
 
@@ -93,6 +93,7 @@ class SiftTracker:
     def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6, min_matches: int = 5,
                  rule: str = "hungarian", ratio: float = 0.75):
         check_rule(rule)  # fail at construction, not at the first sequence
+        check_stow_network(model)
         self.model, self.input_size, self.delta_score = model.eval(), input_size, delta_score
         self.min_matches, self.rule, self.ratio = min_matches, rule, ratio
 

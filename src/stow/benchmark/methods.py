@@ -7,7 +7,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-PER_FRAME = ("model.multi_frame=false", "loss.contrastive_weight=0", "loss.softmax_weight=0")  # an image model
+# no multi-frame attention and no tracking terms: MinVIS's image model; in VITA, its frame decoder's objective
+FRAME_LOSSES_ONLY = ("model.multi_frame=false", "loss.contrastive_weight=0", "loss.softmax_weight=0")
 
 
 @dataclass(frozen=True)
@@ -30,17 +31,17 @@ METHODS = {m.name: m for m in (
            paper={"shelf_real": (51.8, 78.7), "tabletop_real": (44.4, 68.5)}),
     Method("stow-latest-member", "STOW, latest-member similarity (public code's rule)", "stow", (), "stow",
            options={"similarity": "latest"}),
-    Method("minvis", "MinVIS", "per-frame", PER_FRAME, "minvis",
+    Method("minvis", "MinVIS", "per-frame", FRAME_LOSSES_ONLY, "minvis",
            paper={"shelf_real": (6.3, 21.2), "tabletop_real": (0.7, 0.0), "tabletop_syn": (0.3, 2.6),
                   "tabletop_syn_image": (82.4, 91.8)}),
     Method("mask2former-video", "Mask2Former-video", "mask2former-video",
-           ("model.architecture=mask2former_video",) + PER_FRAME, "video_queries",
+           ("model.architecture=mask2former_video",) + FRAME_LOSSES_ONLY, "video_queries",
            paper={"shelf_real": (35.0, 66.1), "tabletop_real": (27.7, 56.7), "tabletop_syn": (71.6, 83.7),
                   "tabletop_syn_image": (72.8, 82.6)}),
-    Method("vita", "VITA", "vita", ("model.architecture=vita",) + PER_FRAME, "video_queries",
+    Method("vita", "VITA", "vita", ("model.architecture=vita",) + FRAME_LOSSES_ONLY, "video_queries",
            paper={"shelf_real": (42.7, 70.1), "tabletop_real": (26.6, 55.0), "tabletop_syn": (69.4, 81.9),
                   "tabletop_syn_image": (70.6, 80.2)}),
-    Method("sift", "Segment-then-track (SIFT)", "per-frame", PER_FRAME, "sift",
+    Method("sift", "Segment-then-track (SIFT)", "per-frame", FRAME_LOSSES_ONLY, "sift",
            paper={"tabletop_syn_image": (67.3, 82.9)}),  # the paper's UCN, image AP only
 )}
 

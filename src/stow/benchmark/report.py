@@ -13,6 +13,7 @@ from stow.fileio import atomic_write_text
 SCENES = ("shelf", "tabletop")  # the paper's column order
 TABLE_ONE = ("minvis", "mask2former-video", "vita", "sift", "stow")
 ABLATION = ("stow-single-frame", "stow", "stow-latest-member")
+IMAGE_TABLE = TABLE_ONE + ("stow-single-frame", "stow-latest-member")
 
 
 def percent(value) -> str:
@@ -56,7 +57,7 @@ def plot_curves(summary: dict, path: Path) -> Path:
         for name, method in summary["methods"].items():
             curve = method["curve"]
             if curve[key]:
-                value = method["metrics"]["video"]["AP50" if key == "AP50" else "AP"]
+                value = method["metrics"]["video"][key]
                 axis.plot(curve["recall"], curve[key], label=f"{method['title']} ({percent(value)})")
         axis.set(title=f"{summary['scene']}: video precision-recall, {label}", xlabel="recall", xlim=(0, 1),
                  ylim=(0, 1.02))
@@ -81,7 +82,9 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
              f"`{Path(results_dir).as_posix()}/`; rerun the commands at the end to remake it. Ours are on the "
              "synthetic test split (unseen objects) at the stated small CPU budget. The paper's figures (ResNet-50, "
              "2,000 tabletop / 10,000 shelf training sequences, Table 1 on real data) are printed beside them for "
-             "reference: they are not like for like.", ""]
+             "reference: they are not like for like. How each baseline is built, and where it is simpler than its "
+             "paper (no temporal position encoding; VITA without its similarity loss and with full object-encoder "
+             "attention), is in [method.md](method.md#baselines-srcstowbaselines-srcstowmodel).", ""]
     for scene in scenes:
         b = summaries[scene]["budget"]
         lines.append(f"- **Budget, {scene}:** every method trained {b['iterations']} iterations of {b['batch_size']} "
@@ -95,7 +98,8 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
     rows = [[_title(summaries, n)] + [_ours(summaries, s, n, "video", m) for s in scenes for m in ("AP", "AP50")]
             + [paper(n, f"{s}_real", i) for s in SCENES for i in (0, 1)] for n in _present(summaries, TABLE_ONE)]
     lines += _table(header, rows) + ["", f"Paper columns: {PAPER_SOURCES['shelf_real']}; "
-                                         f"{PAPER_SOURCES['tabletop_real']}.", ""]
+                                         f"{PAPER_SOURCES['tabletop_real']}. Segment-then-track is not in the "
+                                         "paper's Table 1 (its appendix gives UCN's image AP only).", ""]
 
     lines += ["## Ablation: multi-frame attention and the associator's similarity rule", ""]
     rows = [[_title(summaries, n)] + [_ours(summaries, s, n, "video", m) for s in scenes for m in ("AP", "AP50")]
@@ -110,7 +114,7 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
     rows = [[_title(summaries, n)] + [_ours(summaries, s, n, g, m) for s in scenes for g in ("video", "image")
                                       for m in ("AP", "AP50")]
             + [paper(n, "tabletop_syn", 0), paper(n, "tabletop_syn", 1), paper(n, "tabletop_syn_image", 0),
-               paper(n, "tabletop_syn_image", 1)] for n in _present(summaries, TABLE_ONE + ABLATION[:1] + ABLATION[2:])]
+               paper(n, "tabletop_syn_image", 1)] for n in _present(summaries, IMAGE_TABLE)]
     lines += _table(header, rows) + ["", f"Paper columns: {PAPER_SOURCES['tabletop_syn']}; "
                                          f"{PAPER_SOURCES['tabletop_syn_image']}.", ""]
 
@@ -135,7 +139,7 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
     lines += ["## How each number was made", ""]
     for s in scenes:
         summary = summaries[s]
-        lines += [f"### {s}", "", "```", summary["command"] or f"stow benchmark --scene {s}"]
+        lines += [f"### {s}", "", "```", *summary["commands"]]
         lines += [summary[k]["command"] for k in ("train_data", "test_data") if "command" in summary[k]]
         lines += ["```", "",
                   f"Training data: {summary['train_data']['videos']} videos, {summary['train_data']['frames']} frames; "

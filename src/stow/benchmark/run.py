@@ -3,11 +3,14 @@ record the figures in RESULTS/SCENE.json, from which report.py writes docs/resul
 
 Runs live in RUNS/SCENE/RUN: a finished run (weights.safetensors beside the same config.yaml) is
 reused, an interrupted one resumes from its checkpoint, and a folder trained with another config
-is refused rather than mixed in. Results are re-made whenever their weights are newer.
+is refused rather than mixed in. Tracking results are reused only while the weights, the tracker
+and the test data they were made from are unchanged. A rerun for some methods (--methods) adds to
+the scene's summary when the config, overrides and data are the same, and replaces it otherwise.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from pathlib import Path
@@ -17,7 +20,7 @@ import yaml
 from stow.baselines.minvis import MinVIS
 from stow.baselines.sift import SiftTracker
 from stow.baselines.video_queries import VideoQueryTracker
-from stow.benchmark.methods import Method
+from stow.benchmark.methods import METHODS, Method
 from stow.config import Config, load_config
 from stow.data import ytvis
 from stow.eval.evaluate import evaluate
@@ -52,14 +55,11 @@ def _comparable(config: dict) -> dict:
     return config
 
 
-def trained_weights(cfg: Config, progress: bool) -> Path:
-    """The run's final weights, training (or resuming) it first if needed."""
-    run = Path(cfg.train.out)
-    recorded = run / "config.yaml"
+def check_run(cfg: Config) -> None:
+    """A run folder may be reused or resumed only by the config it was started with."""
+    recorded = Path(cfg.train.out) / "config.yaml"
     if recorded.exists() and _comparable(yaml.safe_load(recorded.read_text())) != _comparable(cfg.to_dict()):
-        raise ValueError(f"{run} holds a run trained with another config; delete it or choose another --runs")
-    weights = run / "weights.safetensors"
-    return weights if weights.exists() else train(cfg, resume=True, progress=progress)
+        raise ValueError(f"{cfg.train.out} holds a run trained with another config; delete it or choose another --runs")
 
 
 def make_tracker(method: Method, weights: Path):
@@ -79,20 +79,38 @@ def describe_data(root: Path) -> dict:
     return info
 
 
+def _file_hash(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def score_method(method: Method, weights: Path, test_data: Path, out: Path, progress: bool) -> dict:
-    """Track the test split (unless results newer than the weights exist) and score it."""
-    results, timing = out / "results.json", out / "timing.json"
-    if not (results.exists() and timing.exists() and results.stat().st_mtime > weights.stat().st_mtime):
+    """Track the test split, unless results made by the same weights, tracker and test data exist,
+    and score them."""
+    results, record = out / "results.json", out / "record.json"
+    gt = test_data / "annotations.json"
+    made_by = {"weights": _file_hash(weights), "tracker": method.tracker, "options": method.options,
+               "test_data": _file_hash(gt)}
+    if not (results.exists() and record.exists() and json.loads(record.read_text())["made_by"] == made_by):
         tracker = make_tracker(method, weights)
         start = time.perf_counter()
         track_dataset(tracker, test_data, out, progress=progress)
-        videos = len(ytvis.load(test_data / "annotations.json")["videos"])
-        atomic_write_text(timing, json.dumps({"seconds_per_video": (time.perf_counter() - start) / videos}))
-    gt = test_data / "annotations.json"
+        videos = len(ytvis.load(gt)["videos"])
+        atomic_write_text(record, json.dumps({"made_by": made_by,
+                                              "seconds_per_video": (time.perf_counter() - start) / videos}))
     return {"title": method.title, "run": method.run, "weights": str(weights), "overrides": list(method.overrides),
             "tracker": method.tracker, "tracker_options": method.options, "paper": method.paper,
             "metrics": evaluate(gt, results), "curve": precision_recall_curve(ytvis.load(gt), ytvis.load(results)),
-            "seconds_per_video": json.loads(timing.read_text())["seconds_per_video"]}
+            "seconds_per_video": json.loads(record.read_text())["seconds_per_video"]}
+
+
+def previous_summary(path: Path, summary: dict) -> dict:
+    """The methods already recorded at `path` with the same config, overrides and data (a rerun with
+    --methods adds to them); a summary made otherwise is replaced, never mixed in."""
+    if not path.exists():
+        return {}
+    old = json.loads(path.read_text())
+    same = all(old.get(k) == summary[k] for k in ("config", "overrides", "train_data", "test_data"))
+    return old if same else {}
 
 
 def run_benchmark(scene: str, methods: list[Method], config: Path, train_data: Path, test_data: Path, runs: Path,
@@ -105,21 +123,29 @@ def run_benchmark(scene: str, methods: list[Method], config: Path, train_data: P
     base = load_config(config, list(overrides))
     overrides = list(overrides) + budget_overrides(base, iterations)
     scene_dir = Path(runs) / scene
-    summary = {"scene": scene, "command": command, "config": str(config), "overrides": overrides,
-               "train_data": describe_data(Path(train_data)), "test_data": describe_data(Path(test_data)),
-               "methods": {}}
-    for k, method in enumerate(methods, start=1):
-        cfg = run_config(config, method, scene_dir, train_data, overrides)
+    configs = [run_config(config, method, scene_dir, train_data, overrides) for method in methods]
+    for cfg in configs:  # refuse before any training, not after hours of it
+        check_run(cfg)
+    path = Path(results_dir) / f"{scene}.json"
+    summary = {"scene": scene, "config": str(config), "overrides": overrides,
+               "train_data": describe_data(Path(train_data)), "test_data": describe_data(Path(test_data))}
+    previous = previous_summary(path, summary)
+    summary["commands"] = [c for c in previous.get("commands", []) if c != command] + [command]
+    scored = dict(previous.get("methods", {}))
+    for k, (method, cfg) in enumerate(zip(methods, configs), start=1):
         if progress:
             print(f"[{k}/{len(methods)}] {method.name}: run {cfg.train.out} ({cfg.train.iterations} iterations)", flush=True)
-        weights = trained_weights(cfg, progress)
-        summary["methods"][method.name] = score_method(method, weights, Path(test_data), scene_dir / "results" / method.name,
-                                                       progress)
-        summary["budget"] = {"iterations": cfg.train.iterations, "frames": cfg.train.frames,
-                             "batch_size": cfg.train.batch_size, "size": list(cfg.train.size), "seed": cfg.train.seed,
-                             "images": cfg.train.iterations * cfg.train.frames * cfg.train.batch_size,
-                             "backbone": cfg.model.backbone, "lr": cfg.train.lr, "lr_steps": list(cfg.train.lr_steps)}
-    path = Path(results_dir) / f"{scene}.json"
+        weights = Path(cfg.train.out) / "weights.safetensors"
+        if not weights.exists():
+            weights = train(cfg, resume=True, progress=progress)  # resumes an interrupted run
+        scored[method.name] = score_method(method, weights, Path(test_data), scene_dir / "results" / method.name,
+                                           progress)
+    summary["methods"] = {name: scored[name] for name in METHODS if name in scored}
+    cfg = configs[0]
+    summary["budget"] = {"iterations": cfg.train.iterations, "frames": cfg.train.frames,
+                         "batch_size": cfg.train.batch_size, "size": list(cfg.train.size), "seed": cfg.train.seed,
+                         "images": cfg.train.iterations * cfg.train.frames * cfg.train.batch_size,
+                         "backbone": cfg.model.backbone, "lr": cfg.train.lr, "lr_steps": list(cfg.train.lr_steps)}
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(summary, indent=1))
     return path

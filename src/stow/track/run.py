@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from stow.baselines.video_queries import VideoQueryTracker
 from stow.data import ytvis
 from stow.data.images import read_depth, read_rgb
 from stow.fileio import atomic_write_text
@@ -20,9 +21,14 @@ from stow.weights import input_size, load_model
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 
 
-def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker:
-    """A Tracker for a weights file, at the input size the network was trained with."""
-    return Tracker(load_model(weights, device), input_size(weights), **options)
+def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker | VideoQueryTracker:
+    """A tracker for a weights file, at the input size the network was trained with: STOW's
+    associator, or for Mask2Former-video and VITA weights their video queries (which need no
+    association, so the associator's options do not apply)."""
+    model = load_model(weights, device)
+    if model.cfg.architecture != "stow":
+        return VideoQueryTracker(model, input_size(weights))
+    return Tracker(model, input_size(weights), **options)
 
 
 def frame_paths(source: str) -> list[Path]:

@@ -56,6 +56,13 @@ def check_depth(model, has_depth: bool) -> None:
                          else "these weights take RGB frames only: leave out the depth images (--depth)")
 
 
+def check_stow_network(model) -> None:
+    """The trackers built on per-frame tokens need STOW's network, not a video baseline's."""
+    if model.cfg.architecture != "stow":
+        raise ValueError(f"these are {model.cfg.architecture} weights, whose tracks are their video queries: use "
+                         "stow.baselines.video_queries.VideoQueryTracker (stow track picks it by itself)")
+
+
 def frame_tokens(layer: dict, t: int, image_size: tuple[int, int], delta_score: float) -> list[Token]:
     """Tokens of frame t above delta_score, each carrying its mask at the original image size.
 
@@ -87,6 +94,7 @@ class Tracker:
 
     def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6, delta_match: float = 0.2,
                  similarity: str = "max"):
+        check_stow_network(model)
         self.model, self.input_size = model.eval(), input_size
         self.delta_score, self.delta_match, self.similarity = delta_score, delta_match, similarity
         self.device = next(model.parameters()).device
@@ -120,6 +128,7 @@ class TrackingSession:
 
     def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6, delta_match: float = 0.2,
                  similarity: str = "max"):
+        check_stow_network(model)
         self.model, self.input_size, self.delta_score = model.eval(), input_size, delta_score
         self.device = next(model.parameters()).device
         self.associator = Associator(delta_score, delta_match, similarity)

@@ -63,6 +63,21 @@ def build_criterion(cfg: Config) -> torch.nn.Module:
     return CRITERIA[cfg.model.architecture](cfg.loss)
 
 
+ENCODER_PREFIXES = ("backbone.", "pixel_decoder.")
+
+
+def load_encoder(model: SegmentationNetwork, path: str | Path) -> None:
+    """Start the backbone and pixel decoder from a weights file (of any architecture with the same
+    encoder); the decoder keeps its fresh initialisation."""
+    tensors = load_file(str(path))
+    own = {k: v for k, v in model.state_dict().items() if k.startswith(ENCODER_PREFIXES)}
+    misfit = [k for k, v in own.items() if k not in tensors or tensors[k].shape != v.shape]
+    if misfit:
+        raise ValueError(f"{path} does not hold this config's encoder ({len(misfit)} of {len(own)} tensors missing "
+                         f"or of another shape, e.g. {misfit[0]}); match model.backbone, hidden_dim and mask_dim")
+    model.load_state_dict({**model.state_dict(), **{k: tensors[k] for k in own}})
+
+
 def lr_factor(iteration: int, cfg) -> float:
     """Linear warm-up from warmup_factor, then x lr_gamma at each of lr_steps."""
     warm = 1.0
@@ -203,7 +218,10 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
             atomic_write_text(run / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     torch.manual_seed(cfg.train.seed + rank)
 
-    model = build_model(cfg.model).to(device)
+    model = build_model(cfg.model)
+    if cfg.train.init_encoder:
+        load_encoder(model, cfg.train.init_encoder)  # a resumed run's checkpoint overrides it below
+    model = model.to(device)
     criterion = build_criterion(cfg).to(device)
     step = TrainingStep(model, criterion).to(device)
     optimizer = _optimizer(model, criterion, cfg.train)
