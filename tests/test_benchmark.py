@@ -49,6 +49,7 @@ def test_benchmark_trains_tracks_scores_and_reports_every_method(tabletop_dir, t
     image = summary["methods"]["minvis"]["metrics"]["image"]
     assert f"{100 * image['AP']:.1f} | {100 * image['AP50']:.1f} | 0.3 | 2.6 | 82.4 | 91.8 |" in report
     assert Path("docs/images/pr-tabletop.png").stat().st_size > 10_000
+    assert Path("docs/images/tracks-tabletop.png").stat().st_size > 10_000 and "images/tracks-tabletop.png" in report
     assert "stow generate --scene tabletop --split train" in report  # how the data was made
 
     # a rerun reuses every trained run, and another budget is refused rather than mixed in

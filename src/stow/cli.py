@@ -191,7 +191,7 @@ def cmd_benchmark(args) -> int:
     summary = run_benchmark(
         scene, parse_methods(args.methods), args.config or Path(f"configs/cpu-{scene}.yaml"),
         args.train_data or Path(f"data/{scene}-train"), args.test_data or Path(f"data/{scene}-test"), args.runs,
-        args.results, args.overrides, args.iterations, command=shlex.join(["stow", *args.argv]),
+        args.results, args.images, args.overrides, args.iterations, command=shlex.join(["stow", *args.argv]),
         progress=not args.quiet)
     print(f"wrote {summary} and {write_report(args.results, args.report, args.images)}")
     return 0
@@ -253,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--runs", type=Path, default=Path("runs/benchmark"), help="training runs and results, reused")
     bench.add_argument("--results", type=Path, default=Path("docs/results"), help="folder of per-scene summaries")
     bench.add_argument("--report", type=Path, default=Path("docs/results.md"))
-    bench.add_argument("--images", type=Path, default=Path("docs/images"), help="where the PR-curve plots go")
+    bench.add_argument("--images", type=Path, default=Path("docs/images"), help="where the PR-curve plots and track pictures go")
     bench.add_argument("--quiet", action="store_true")
     bench.add_argument("overrides", nargs="*", help="config overrides for every method, e.g. train.frames=3")
     bench.set_defaults(func=cmd_benchmark)

@@ -38,7 +38,7 @@ def overlay(rgb: np.ndarray, masks: dict[int, np.ndarray], labels: dict[int, str
     return out
 
 
-def _caption(tile: np.ndarray, text: str) -> np.ndarray:
+def caption(tile: np.ndarray, text: str) -> np.ndarray:
     bar = np.full((max(14, tile.shape[0] // 12), tile.shape[1], 3), 30, np.uint8)
     cv2.putText(bar, text, (3, bar.shape[0] - 4), cv2.FONT_HERSHEY_SIMPLEX, bar.shape[0] / 42, (235, 235, 235), 1, cv2.LINE_AA)
     return np.concatenate([bar, tile], axis=0)
@@ -71,7 +71,7 @@ def contact_sheet(dataset_dir: Path, annotations: dict, video_index: int = 0, co
             tile = np.concatenate([rgb, tile], axis=0)
         frames = video.get("frames")
         text = f"{t}: " + (_event_text(frames[t], lambda i: local.get(i, "?")) if frames else "")
-        tiles.append(_caption(tile, text))
+        tiles.append(caption(tile, text))
     return grid(tiles, columns)
 
 
@@ -80,7 +80,7 @@ def tracks_sheet(images: list[np.ndarray], tracks, columns: int = 5) -> np.ndarr
     tiles = []
     for t, rgb in enumerate(images):
         masks = {tr.id: tr.masks[t] for tr in tracks if tr.masks[t] is not None}
-        tiles.append(_caption(overlay(rgb, masks), f"{t}: {len(masks)} objects"))
+        tiles.append(caption(overlay(rgb, masks), f"{t}: {len(masks)} objects"))
     return grid(tiles, columns)
 
 

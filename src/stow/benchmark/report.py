@@ -54,16 +54,16 @@ def plot_curves(summary: dict, path: Path) -> Path:
 
     figure, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharey=True)
     for axis, key, label in ((axes[0], "AP50", "IoU 0.5"), (axes[1], "AP", "mean over IoU 0.50:0.95")):
-        for name, method in summary["methods"].items():
-            curve = method["curve"]
-            if curve[key]:
-                value = method["metrics"]["video"][key]
-                axis.plot(curve["recall"], curve[key], label=f"{method['title']} ({percent(value)})")
+        for method in summary["methods"].values():
+            video = method["metrics"]["video"]
+            if method["curve"][key]:
+                axis.plot(method["curve"]["recall"], method["curve"][key],
+                          label=f"{method['title']} (AP50 {percent(video['AP50'])}, AP {percent(video['AP'])})")
         axis.set(title=f"{summary['scene']}: video precision-recall, {label}", xlabel="recall", xlim=(0, 1),
                  ylim=(0, 1.02))
         axis.grid(alpha=0.3)
     axes[0].set_ylabel("interpolated precision")
-    axes[1].legend(fontsize=7, loc="upper right")
+    axes[0].legend(fontsize=7, loc="upper right")
     figure.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=110)
@@ -130,6 +130,14 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
             rows.append([s, m["title"], percent(t["HOTA"]), percent(t["DetA"]), percent(t["AssA"]), percent(t["IDF1"]),
                          str(t["IDSW"]), percent(m["metrics"]["video"]["AR10"]), f"{m['seconds_per_video']:.2f}"])
     lines += _table(header, rows) + [""]
+
+    lines += ["## What the tracks look like", "",
+              "The first test video: the ground truth, then each method's tracks that score at least the tracking "
+              "metrics' threshold. Numbers and colours are per row; the same number along a row is one track.", ""]
+    for s in scenes:
+        picture = Path(summaries[s].get("picture", ""))
+        if picture.is_file():
+            lines += [f"![{s} tracks]({Path(os.path.relpath(picture, report.parent)).as_posix()})", ""]
 
     lines += ["## Precision-recall curves", ""]
     for s in scenes:

@@ -21,6 +21,7 @@ from stow.baselines.minvis import MinVIS
 from stow.baselines.sift import SiftTracker
 from stow.baselines.video_queries import VideoQueryTracker
 from stow.benchmark.methods import METHODS, Method
+from stow.benchmark.pictures import comparison_sheet
 from stow.config import Config, load_config
 from stow.data import ytvis
 from stow.eval.evaluate import evaluate
@@ -28,6 +29,7 @@ from stow.eval.vis_ap import precision_recall_curve
 from stow.fileio import atomic_write_text
 from stow.track.run import track_dataset
 from stow.track.tracker import Tracker
+from stow.viz import save_png
 from stow.train.loop import train
 from stow.weights import input_size, load_model
 
@@ -114,9 +116,10 @@ def previous_summary(path: Path, summary: dict) -> dict:
 
 
 def run_benchmark(scene: str, methods: list[Method], config: Path, train_data: Path, test_data: Path, runs: Path,
-                  results_dir: Path, overrides: list[str] = (), iterations: int | None = None, command: str = "",
-                  progress: bool = True) -> Path:
-    """Every method on one scene; returns the written RESULTS/SCENE.json."""
+                  results_dir: Path, images: Path, overrides: list[str] = (), iterations: int | None = None,
+                  command: str = "", progress: bool = True) -> Path:
+    """Every method on one scene; returns the written RESULTS/SCENE.json. IMAGES/tracks-SCENE.png
+    shows the first test video as each method tracked it."""
     for root in (train_data, test_data):
         if not (Path(root) / "annotations.json").is_file():
             raise FileNotFoundError(f"{root} is not a dataset folder (no annotations.json); make it with stow generate")
@@ -141,6 +144,9 @@ def run_benchmark(scene: str, methods: list[Method], config: Path, train_data: P
         scored[method.name] = score_method(method, weights, Path(test_data), scene_dir / "results" / method.name,
                                            progress)
     summary["methods"] = {name: scored[name] for name in METHODS if name in scored}
+    picture = comparison_sheet(test_data, {m["title"]: scene_dir / "results" / name / "results.json"
+                                           for name, m in summary["methods"].items()})
+    summary["picture"] = str(save_png(Path(images) / f"tracks-{scene}.png", picture))
     cfg = configs[0]
     summary["budget"] = {"iterations": cfg.train.iterations, "frames": cfg.train.frames,
                          "batch_size": cfg.train.batch_size, "size": list(cfg.train.size), "seed": cfg.train.seed,

@@ -1,8 +1,9 @@
 """The STOW network: per-frame encoding (backbone + pixel decoder), then a decoder over all frames.
 
-SegmentationNetwork holds the per-frame half, which the video baselines (Mask2Former-video, VITA)
-share, so every method of the comparison runs on the same backbone and pixel decoder. The two halves are separate so an online tracker can encode each new frame once, cache its
-features and rerun only the decoder over every frame seen so far. Output masks are logits at
+The two halves are separate so that STOW's online tracker can encode each new frame once, cache its
+features and rerun only the decoder over every frame seen so far. The per-frame half,
+SegmentationNetwork, is shared by the video baselines (Mask2Former-video, VITA), so every method
+of the comparison runs on the same backbone and pixel decoder. Output masks are logits at
 stride 4: ceil(H / 4) x ceil(W / 4), exactly H/4 x W/4 when 4 divides the size; no padding.
 """
 
