@@ -191,7 +191,7 @@ def cmd_benchmark(args) -> int:
     summary = run_benchmark(
         scene, parse_methods(args.methods), args.config or Path(f"configs/cpu-{scene}.yaml"),
         args.train_data or Path(f"data/{scene}-train"), args.test_data or Path(f"data/{scene}-test"), args.runs,
-        args.results, args.images, args.overrides, args.iterations, command=shlex.join(["stow", *args.argv]),
+        args.results, args.images, args.overrides, args.iterations, command=shlex.join(["stow", *(a for a in args.argv if a != "--quiet")]),
         progress=not args.quiet)
     print(f"wrote {summary} and {write_report(args.results, args.report, args.images)}")
     return 0

@@ -63,7 +63,7 @@ def plot_curves(summary: dict, path: Path) -> Path:
                  ylim=(0, 1.02))
         axis.grid(alpha=0.3)
     axes[0].set_ylabel("interpolated precision")
-    axes[0].legend(fontsize=7, loc="upper right")
+    axes[1].legend(fontsize=7, loc="upper right")  # the emptier corner: curves fall to the lower left
     figure.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=110)
