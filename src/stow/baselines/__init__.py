@@ -10,7 +10,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from stow.track.tracker import check_depth, prepare
+from stow.track.tracker import sequence_input
 
 
 @torch.no_grad()
@@ -18,9 +18,6 @@ def segment_frames(model, images: list[np.ndarray], input_size: tuple[int, int],
                    depths: list[np.ndarray] | None = None) -> dict[str, Tensor]:
     """The network's final layer with every frame decoded alone (a batch of one-frame sequences),
     so no frame sees another whatever the weights; laid out [1, T, ...] like Tracker's."""
-    if not images:
-        raise ValueError("track() needs at least one frame")
-    check_depth(model, depths is not None)
-    frames = prepare(images, input_size, depths).to(next(model.parameters()).device)
+    frames = sequence_input(model, images, input_size, depths)
     final = model.eval().decode(model.encode(frames), batch=len(images), frames=1)["layers"][-1]
     return {k: v.transpose(0, 1) for k, v in final.items()}

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from stow.track.tracker import Track, check_depth, prepare
+from stow.track.tracker import Track, sequence_input
 
 
 def query_tracks(scores: np.ndarray, masks: list[np.ndarray]) -> list[Track]:
@@ -27,15 +27,10 @@ class VideoQueryTracker:
         if model.cfg.architecture not in ("mask2former_video", "vita"):
             raise ValueError(f"video-query tracking needs Mask2Former-video or VITA weights, not {model.cfg.architecture!r}")
         self.model, self.input_size = model.eval(), input_size
-        self.device = next(model.parameters()).device
 
     @torch.no_grad()
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
-        if not images:
-            raise ValueError("track() needs at least one frame")
-        check_depth(self.model, depths is not None)
-        frames = prepare(images, self.input_size, depths).to(self.device)[None]
-        final = self.model(frames)["video_layers"][-1]
+        final = self.model(sequence_input(self.model, images, self.input_size, depths)[None])["video_layers"][-1]
         scores = final["logits"][0].float().softmax(-1)[:, 0].cpu().numpy()
         masks = [F.interpolate(final["masks"][0, t][None].float(), size=image.shape[:2], mode="bilinear",
                                align_corners=False)[0].cpu().numpy() > 0.0  # logit 0 = probability 0.5

@@ -56,6 +56,15 @@ def check_depth(model, has_depth: bool) -> None:
                          else "these weights take RGB frames only: leave out the depth images (--depth)")
 
 
+def sequence_input(model, images: list[np.ndarray], size: tuple[int, int],
+                   depths: list[np.ndarray] | None = None) -> torch.Tensor:
+    """One sequence's frames [T, C, h, w] on the model's device, after the checks every tracker makes."""
+    if not images:
+        raise ValueError("track() needs at least one frame")
+    check_depth(model, depths is not None)
+    return prepare(images, size, depths).to(next(model.parameters()).device)
+
+
 def check_stow_network(model) -> None:
     """The trackers built on per-frame tokens need STOW's network, not a video baseline's."""
     if model.cfg.architecture != "stow":
@@ -97,15 +106,10 @@ class Tracker:
         check_stow_network(model)
         self.model, self.input_size = model.eval(), input_size
         self.delta_score, self.delta_match, self.similarity = delta_score, delta_match, similarity
-        self.device = next(model.parameters()).device
 
     @torch.no_grad()
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
-        if not images:
-            raise ValueError("track() needs at least one frame")
-        check_depth(self.model, depths is not None)
-        frames = prepare(images, self.input_size, depths).to(self.device)[None]
-        final = self.model(frames)["layers"][-1]
+        final = self.model(sequence_input(self.model, images, self.input_size, depths)[None])["layers"][-1]
         associator = Associator(self.delta_score, self.delta_match, self.similarity)
         for t, image in enumerate(images):
             associator.step(frame_tokens(final, t, image.shape[:2], self.delta_score))
