@@ -8,16 +8,13 @@ import os
 from pathlib import Path
 
 from stow.benchmark.methods import METHODS, PAPER_SOURCES
+from stow.eval.evaluate import percent
 from stow.fileio import atomic_write_text
 
 SCENES = ("shelf", "tabletop")  # the paper's column order
 TABLE_ONE = ("minvis", "mask2former-video", "vita", "sift", "stow")
 ABLATION = ("stow-single-frame", "stow", "stow-latest-member")
 IMAGE_TABLE = TABLE_ONE + ("stow-single-frame", "stow-latest-member")
-
-
-def percent(value) -> str:
-    return "-" if value is None or value < 0 else f"{100 * value:.1f}"
 
 
 def paper(name: str, key: str, index: int) -> str:

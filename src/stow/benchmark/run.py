@@ -25,7 +25,6 @@ from stow.benchmark.pictures import comparison_sheet
 from stow.config import Config, load_config
 from stow.data import ytvis
 from stow.eval.evaluate import evaluate
-from stow.eval.vis_ap import precision_recall_curve
 from stow.fileio import atomic_write_text
 from stow.track.run import track_dataset
 from stow.track.tracker import Tracker
@@ -89,19 +88,20 @@ def score_method(method: Method, weights: Path, test_data: Path, out: Path, prog
     """Track the test split, unless results made by the same weights, tracker and test data exist,
     and score them."""
     results, record = out / "results.json", out / "record.json"
-    gt = test_data / "annotations.json"
+    gt_path = test_data / "annotations.json"
+    gt = ytvis.load(gt_path)
     made_by = {"weights": _file_hash(weights), "tracker": method.tracker, "options": method.options,
-               "test_data": _file_hash(gt)}
+               "test_data": _file_hash(gt_path)}
     if not (results.exists() and record.exists() and json.loads(record.read_text())["made_by"] == made_by):
         tracker = make_tracker(method, weights)
         start = time.perf_counter()
         track_dataset(tracker, test_data, out, progress=progress)
-        videos = len(ytvis.load(gt)["videos"])
         atomic_write_text(record, json.dumps({"made_by": made_by,
-                                              "seconds_per_video": (time.perf_counter() - start) / videos}))
+                                              "seconds_per_video": (time.perf_counter() - start) / len(gt["videos"])}))
+    metrics = evaluate(gt, results, with_curve=True)
     return {"title": method.title, "run": method.run, "weights": str(weights), "overrides": list(method.overrides),
             "tracker": method.tracker, "tracker_options": method.options, "paper": method.paper,
-            "metrics": evaluate(gt, results), "curve": precision_recall_curve(ytvis.load(gt), ytvis.load(results)),
+            "curve": metrics.pop("curve"), "metrics": metrics,
             "seconds_per_video": json.loads(record.read_text())["seconds_per_video"]}
 
 

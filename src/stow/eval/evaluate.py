@@ -8,7 +8,7 @@ from pathlib import Path
 from stow.data import ytvis
 from stow.eval.image_ap import image_ap
 from stow.eval.tracking import DEFAULT_SCORE_THRESHOLD, tracking_metrics
-from stow.eval.vis_ap import video_ap
+from stow.eval.vis_ap import ap_figures, match_tracks, precision_recall_curve
 
 
 def _load(source, kind: str, expected: type):
@@ -27,21 +27,29 @@ def _load(source, kind: str, expected: type):
     return data
 
 
-def evaluate(gt, results, score_threshold: float = DEFAULT_SCORE_THRESHOLD) -> dict:
+def evaluate(gt, results, score_threshold: float = DEFAULT_SCORE_THRESHOLD, with_curve: bool = False) -> dict:
     """{"video": video AP figures, "image": image AP figures, "tracking": HOTA etc.} of `results` (a path or
     the list) against `gt` (a path or the dict). AP uses every prediction, ranked by score; the tracking
-    metrics only the predictions scoring at least `score_threshold`."""
+    metrics only the predictions scoring at least `score_threshold`. `with_curve` adds "curve", the
+    video precision-recall curve (vis_ap.precision_recall_curve) from the same matching."""
     gt = _load(gt, "ground-truth", dict)
     results = _load(results, "results", list)
-    return {"video": video_ap(gt, results), "image": image_ap(gt, results),
-            "tracking": tracking_metrics(gt, results, score_threshold)}
+    matched = match_tracks(gt, results)
+    metrics = {"video": ap_figures(matched), "image": image_ap(gt, results),
+               "tracking": tracking_metrics(gt, results, score_threshold)}
+    if with_curve:
+        metrics["curve"] = precision_recall_curve(matched)
+    return metrics
+
+
+def percent(value: float) -> str:
+    """A fraction as the paper prints it, a percentage with one decimal; '-' where undefined (< 0)."""
+    return "-" if value < 0 else f"{100 * value:.1f}"
 
 
 def _cell(name: str, value) -> str:
-    """Percentages with one decimal as the paper prints them; counts as they are; '-' where undefined."""
-    if name == "IDSW":
-        return str(value)
-    return "-" if value < 0 else f"{100 * value:.1f}"
+    """Percentages; ID switches, a count, as they are."""
+    return str(value) if name == "IDSW" else percent(value)
 
 
 def format_table(metrics: dict) -> str:

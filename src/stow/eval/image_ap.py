@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import io
 
-from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
@@ -25,10 +24,9 @@ def _frame_annotations(tracks: list[dict], image_ids: dict, with_score: bool) ->
         for t, rle in enumerate(track["segmentations"]):
             if rle is None:
                 continue
-            encoded = ytvis.coco_rle(rle)
+            area, box = ytvis.mask_area_and_box(rle)
             ann = {"id": len(out) + 1, "image_id": image_ids[track["video_id"], t], "category_id": track["category_id"],
-                   "segmentation": encoded, "area": float(mask_utils.area(encoded)),
-                   "bbox": [float(v) for v in mask_utils.toBbox(encoded)], "iscrowd": 0}
+                   "segmentation": ytvis.coco_rle(rle), "area": float(area), "bbox": box, "iscrowd": 0}
             if with_score:
                 ann["score"] = float(track["score"])
             out.append(ann)

@@ -14,7 +14,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from stow.data.ytvis import decode_mask
+from stow.data.ytvis import decode_mask, mask_area_and_box
 
 IOU_THRESHOLDS = np.linspace(0.5, 0.95, 10)
 RECALL_POINTS = np.linspace(0.0, 1.0, 101)
@@ -79,7 +79,7 @@ def sequence_ious(predicted: list[list], truth: list[list], shape: tuple[int, in
 def _mean_area(track: dict, areas: list | None = None) -> float:
     """Mean area over the frames where the track appears (0 if it never does); ground truth gives its areas."""
     if areas is None:
-        areas = [decode_mask(rle).sum() if rle is not None else None for rle in track["segmentations"]]
+        areas = [mask_area_and_box(rle)[0] if rle is not None else None for rle in track["segmentations"]]
     present = [a for a in areas if a]
     return float(np.mean(present)) if present else 0.0
 
@@ -156,8 +156,9 @@ def _mean(values: list[np.ndarray]) -> float:
     return float(np.mean(values)) if values else -1.0
 
 
-def _curves(gt: dict, results: list) -> dict:
-    """{(area range, max detections): [(precision, recall) per category with ground truth]}."""
+def match_tracks(gt: dict, results: list) -> dict:
+    """The costly step, done once for every figure and curve: {(area range, max detections):
+    [(precision, recall) per category with ground truth]}."""
     check_inputs(gt, results)
     shapes = {v["id"]: (v["height"], v["width"]) for v in gt["videos"]}
     tracks = {"gt": defaultdict(list), "dt": defaultdict(list)}
@@ -176,10 +177,11 @@ def _curves(gt: dict, results: list) -> dict:
     return per_range
 
 
-def precision_recall_curve(gt: dict, results: list) -> dict[str, list[float]]:
-    """The interpolated precision at each of the 101 recall points, at IoU 0.5 ("AP50") and averaged
-    over IoU 0.50:0.95 ("AP"), mean over categories; the areas under these curves are AP50 and AP."""
-    curves = [p for p, _ in _curves(gt, results)["all", MAX_DETS[-1]]]
+def precision_recall_curve(per_range: dict) -> dict[str, list[float]]:
+    """From match_tracks: the interpolated precision at each of the 101 recall points, at IoU 0.5
+    ("AP50") and averaged over IoU 0.50:0.95 ("AP"), mean over categories; the areas under these
+    curves are AP50 and AP."""
+    curves = [p for p, _ in per_range["all", MAX_DETS[-1]]]
     if not curves:
         return {"recall": RECALL_POINTS.tolist(), "AP50": [], "AP": []}
     mean = np.mean(curves, axis=0)
@@ -188,7 +190,11 @@ def precision_recall_curve(gt: dict, results: list) -> dict[str, list[float]]:
 
 def video_ap(gt: dict, results: list) -> dict:
     """AP (IoU 0.50:0.95), AP50, AP75, APs/APm/APl and AR1/AR10/AR100 of a YouTube-VIS results list."""
-    per_range = _curves(gt, results)
+    return ap_figures(match_tracks(gt, results))
+
+
+def ap_figures(per_range: dict) -> dict:
+    """video_ap's figures from match_tracks."""
     best = MAX_DETS[-1]
     return {
         "AP": _mean([p for p, _ in per_range["all", best]]),
