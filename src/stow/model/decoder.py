@@ -64,6 +64,17 @@ class DecoderBlock(nn.Module):
         return x
 
 
+def level_memories(multi_scale: list[Tensor], level_embed: nn.Embedding) -> tuple[list, list, list]:
+    """Per level: keys [N, h*w, C] (with the level embedding), their sine positions [1, h*w, C] and (h, w)."""
+    memories, positions, sizes = [], [], []
+    for i, m in enumerate(multi_scale):
+        h, w = m.shape[-2:]
+        memories.append(m.flatten(2).transpose(1, 2) + level_embed.weight[i])
+        positions.append(sine_positions(h, w, m.shape[1], m.device, m.dtype).flatten(1).T[None])
+        sizes.append((h, w))
+    return memories, positions, sizes
+
+
 class QueryDecoder(nn.Module):
     def __init__(self, cfg: ModelConfig, num_levels: int = 3):
         super().__init__()
@@ -83,12 +94,7 @@ class QueryDecoder(nn.Module):
         """multi_scale: maps at strides 32, 16, 8 ([B*T, C, h, w], sequence-major); mask_features the
         stride-4 pixel embeddings. Returns dec_layers + 1 predictions, the first from the learnable queries."""
         n = mask_features.shape[0]
-        memories, positions, sizes = [], [], []
-        for i, m in enumerate(multi_scale):
-            h, w = m.shape[-2:]
-            memories.append(m.flatten(2).transpose(1, 2) + self.level_embed.weight[i])
-            positions.append(sine_positions(h, w, m.shape[1], m.device, m.dtype).flatten(1).T[None])
-            sizes.append((h, w))
+        memories, positions, sizes = level_memories(multi_scale, self.level_embed)
         query_pos = self.query_pos.weight[None].expand(n, -1, -1)
         x = self.query_feat.weight[None].expand(n, -1, -1)
         predictions = [self.heads(x, mask_features)]

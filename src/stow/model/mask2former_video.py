@@ -14,9 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from stow.model.decoder import DecoderBlock
+from stow.model.decoder import DecoderBlock, level_memories
 from stow.model.heads import mlp
-from stow.model.pixel_decoder import sine_positions
 from stow.model.stow import FrameFeatures, SegmentationNetwork
 
 
@@ -59,13 +58,9 @@ class Mask2FormerVideo(SegmentationNetwork):
         self.heads = VideoHeads(dim, cfg.mask_dim)
 
     def decode(self, features: FrameFeatures, batch: int, frames: int) -> dict[str, list[dict[str, Tensor]]]:
-        memories, positions, sizes = [], [], []
-        for i, m in enumerate(features.multi_scale):
-            h, w = m.shape[-2:]
-            flat = m.flatten(2).transpose(1, 2) + self.level_embed.weight[i]  # [B*T, hw, C]
-            memories.append(flat.reshape(batch, frames * h * w, -1))
-            positions.append(sine_positions(h, w, m.shape[1], m.device, m.dtype).flatten(1).T.repeat(frames, 1)[None])
-            sizes.append((h, w))
+        frame_memories, frame_positions, sizes = level_memories(list(features.multi_scale), self.level_embed)
+        memories = [m.reshape(batch, -1, m.shape[-1]) for m in frame_memories]  # the clip's frames one after another
+        positions = [p.repeat(1, frames, 1) for p in frame_positions]
         pixels = features.mask_features.unflatten(0, (batch, frames))
         query_pos = self.query_pos.weight[None].expand(batch, -1, -1)
         x = self.query_feat.weight[None].expand(batch, -1, -1)
