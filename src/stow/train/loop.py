@@ -210,7 +210,8 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
     """Train per `cfg`; returns the path of the final weights file."""
     rank, world, device = _distributed()
     run = Path(cfg.train.out)
-    if not resume and checkpoint_iteration(run) is not None:  # every rank checks, so none waits for a dead one
+    saved = checkpoint_iteration(run)
+    if not resume and saved is not None:  # every rank checks, so none waits for a dead one
         raise ValueError(f"{run} already holds a checkpoint; pass --resume to continue it, or choose another --out")
     if rank == 0:
         run.mkdir(parents=True, exist_ok=True)
@@ -223,12 +224,12 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
         load_encoder(model, cfg.train.init_encoder)  # a resumed run's checkpoint overrides it below
     model = model.to(device)
     criterion = build_criterion(cfg).to(device)
-    step = TrainingStep(model, criterion).to(device)
+    step = TrainingStep(model, criterion)
     optimizer = _optimizer(model, criterion, cfg.train)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: lr_factor(it, cfg.train))
     use_amp = cfg.train.amp and device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
-    done = load_checkpoint(run, step, optimizer, scheduler, scaler) if resume and checkpoint_iteration(run) is not None else 0
+    done = load_checkpoint(run, step, optimizer, scheduler, scaler) if resume and saved is not None else 0
 
     data = SequenceDataset(cfg.train.data, cfg.train.frames, cfg.train.size, augment=True,
                            colour_jitter=cfg.train.colour_jitter, rotation_degrees=cfg.train.rotation_degrees,

@@ -50,6 +50,17 @@ def dice(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     return 1.0 - (2.0 * (prob * gt).sum(1) + 1.0) / (prob.sum(1) + gt.sum(1) + 1.0)
 
 
+def point_mask_losses(pred: torch.Tensor, gt: list[torch.Tensor], cfg: LossConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean BCE and Dice of matched mask logits pred [M, h, w] against gt, bool mask stacks whose rows
+    line up with pred's (stacks may differ in size), on importance-sampled points."""
+    coords = uncertain_points(pred, cfg.num_points, cfg.oversample_ratio, cfg.importance_sample_ratio)
+    pred_points = point_sample(pred, coords)
+    with torch.no_grad():
+        parts = coords.split([len(g) for g in gt])
+        gt_points = torch.cat([point_sample(g, c) for g, c in zip(gt, parts)])
+    return sigmoid_bce(pred_points, gt_points).mean(), dice(pred_points, gt_points).mean()
+
+
 def _mean_or_zero(values: torch.Tensor, anchor: torch.Tensor) -> torch.Tensor:
     """Mean of values, or a zero still attached to anchor's graph when there are none."""
     return values.mean() if values.numel() else anchor.sum() * 0.0
@@ -159,15 +170,7 @@ class STOWCriterion(nn.Module):
         if not pred:
             zero = masks.sum() * 0.0
             return zero, zero
-        pred = torch.cat(pred).float()
-        cfg = self.cfg
-        coords = uncertain_points(pred, cfg.num_points, cfg.oversample_ratio, cfg.importance_sample_ratio)
-        pred_points = point_sample(pred, coords)
-        with torch.no_grad():
-            parts = coords.split([len(g) for g in gt])
-            gt_points = torch.cat([point_sample(g, c) for g, c in zip(gt, parts)])
-        count = len(pred)
-        return sigmoid_bce(pred_points, gt_points).sum() / count, dice(pred_points, gt_points).sum() / count
+        return point_mask_losses(torch.cat(pred).float(), gt, self.cfg)
 
     def _contrastive(self, track: torch.Tensor, matches) -> torch.Tensor:
         """Contrastive loss over matched (object id) and negative (background) tokens of the final layer."""

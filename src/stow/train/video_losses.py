@@ -15,9 +15,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from stow.config import LossConfig
-from stow.train.losses import STOWCriterion, dice, sigmoid_bce
+from stow.train.losses import STOWCriterion, point_mask_losses
 from stow.train.matcher import HungarianMatcher
-from stow.train.points import point_sample, uncertain_points
 
 
 def clip_targets(frames: list[dict], device: torch.device) -> torch.Tensor:
@@ -70,16 +69,11 @@ class VideoCriterion(nn.Module):
         """BCE and Dice per matched (object, frame) on importance-sampled points, averaged over those pairs."""
         pred = [masks[b][:, queries].transpose(0, 1).flatten(0, 1) for b, (queries, _) in enumerate(matches)]
         gt = [tracks[b][rows].flatten(0, 1) for b, (_, rows) in enumerate(matches)]
-        pred, gt = torch.cat(pred).float(), torch.cat(gt)
+        pred = torch.cat(pred).float()
         if not len(pred):
             zero = masks.sum() * 0.0
             return zero, zero
-        cfg = self.cfg
-        coords = uncertain_points(pred, cfg.num_points, cfg.oversample_ratio, cfg.importance_sample_ratio)
-        pred_points = point_sample(pred, coords)
-        with torch.no_grad():
-            gt_points = point_sample(gt, coords)
-        return sigmoid_bce(pred_points, gt_points).mean(), dice(pred_points, gt_points).mean()
+        return point_mask_losses(pred, gt, self.cfg)
 
 
 class VITACriterion(nn.Module):
