@@ -15,9 +15,8 @@ import time
 from pathlib import Path
 
 from stow.data import ytvis
-from stow.data.images import read_rgb
 from stow.eval.evaluate import evaluate, format_table
-from stow.track.run import load_tracker, results_entries
+from stow.track.run import load_tracker, read_video, results_entries
 from stow.viz import save_png, tracks_sheet
 
 
@@ -32,9 +31,9 @@ def main() -> None:
     gt = ytvis.load(args.data / "annotations.json")
     results, seconds = [], []
     for k, video in enumerate(gt["videos"]):
-        images = [read_rgb(args.data / name) for name in video["file_names"]]
+        images, depths = read_video(args.data, video, tracker.model.cfg.in_channels)
         start = time.perf_counter()
-        tracks = tracker.track(images)
+        tracks = tracker.track(images, depths)
         seconds.append(time.perf_counter() - start)
         results += results_entries(tracks, video["id"])
         if k == 0 and args.sheet:

@@ -110,22 +110,22 @@ def cmd_demo(args) -> int:
     the first tabletop sequence with the shipped weights and draw the tracks."""
     from stow.data import ytvis
     from stow.data.check import check_dataset
-    from stow.data.images import read_rgb
     from stow.pretrained import default_weights
     from stow.sim.generate import GenerateConfig, generate
-    from stow.track.run import load_tracker
+    from stow.track.run import load_tracker, read_video
     from stow.viz import contact_sheet, save_png, tracks_sheet
 
+    annotations = {}
     for scene, frames in (("tabletop", 15), ("shelf", 5)):
         out = args.out / scene
         cfg = GenerateConfig(scene=scene, split="test", sequences=2, frames=frames, seed=args.seed)
         generate(cfg, out)
         summary = check_dataset(out, progress=False)
-        sheet = save_png(args.out / f"{scene}.png", contact_sheet(out, ytvis.load(out / "annotations.json"), 0))
+        annotations[scene] = ytvis.load(out / "annotations.json")
+        sheet = save_png(args.out / f"{scene}.png", contact_sheet(out, annotations[scene], 0))
         print(f"{scene}: {out} ({summary.videos} videos, {summary.frames} frames, "
               f"{summary.objects} objects, {100 * summary.hidden_rate:.0f}% hidden) -> {sheet}")
-    video = ytvis.load(args.out / "tabletop" / "annotations.json")["videos"][0]
-    images = [read_rgb(args.out / "tabletop" / name) for name in video["file_names"]]
+    images, _ = read_video(args.out / "tabletop", annotations["tabletop"]["videos"][0])
     tracks = load_tracker(default_weights()).track(images)
     sheet = save_png(args.out / "tabletop-tracked.png", tracks_sheet(images, tracks))
     print(f"tracked the tabletop sequence with the shipped weights: {len(tracks)} tracks -> {sheet}")

@@ -75,11 +75,16 @@ def contact_sheet(dataset_dir: Path, annotations: dict, video_index: int = 0, co
     return grid(tiles, columns)
 
 
+def frame_masks(tracks, t: int) -> dict[int, np.ndarray]:
+    """{track id: mask} of the tracks seen in frame t."""
+    return {tr.id: tr.masks[t] for tr in tracks if tr.masks[t] is not None}
+
+
 def tracks_sheet(images: list[np.ndarray], tracks, columns: int = 5) -> np.ndarray:
     """Contact sheet of tracker output: each frame with its tracks' masks, numbered by track id."""
     tiles = []
     for t, rgb in enumerate(images):
-        masks = {tr.id: tr.masks[t] for tr in tracks if tr.masks[t] is not None}
+        masks = frame_masks(tracks, t)
         tiles.append(caption(overlay(rgb, masks), f"{t}: {len(masks)} objects"))
     return grid(tiles, columns)
 

@@ -15,7 +15,7 @@ from stow.data import ytvis
 from stow.data.images import read_depth, read_rgb
 from stow.fileio import atomic_write_text
 from stow.track.tracker import Track, Tracker
-from stow.viz import overlay, save_png
+from stow.viz import frame_masks, overlay, save_png
 from stow.weights import input_size, load_model
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
@@ -55,11 +55,9 @@ def write_sequence(out: Path, images: list[np.ndarray], tracks: list[Track]) -> 
     (out / "masks").mkdir(parents=True, exist_ok=True)
     for t, image in enumerate(images):
         ids = np.zeros(image.shape[:2], np.uint16)
-        masks = {}
-        for track in tracks:
-            if track.masks[t] is not None:
-                ids[track.masks[t]] = track.id
-                masks[track.id] = track.masks[t]
+        masks = frame_masks(tracks, t)
+        for track_id, mask in masks.items():
+            ids[mask] = track_id
         if not cv2.imwrite(str(out / "masks" / f"{t:03d}.png"), ids):
             raise ValueError(f"cannot write {out / 'masks' / f'{t:03d}.png'}")
         save_png(out / "overlays" / f"{t:03d}.png", overlay(image, masks))
@@ -82,18 +80,24 @@ def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | N
     return tracks
 
 
+def read_video(root: Path, video: dict, in_channels: int = 3) -> tuple[list[np.ndarray], list[np.ndarray] | None]:
+    """The RGB frames of one video of a dataset folder, and its depth images when the weights take
+    RGB-D (in_channels 4)."""
+    images = [read_rgb(Path(root) / name) for name in video["file_names"]]
+    if in_channels != 4:
+        return images, None
+    if "depth_file_names" not in video:
+        raise ValueError(f"the weights expect RGB-D, but video {video['id']} of {root} lists no depth_file_names")
+    scale = video.get("depth_scale", 0.001)
+    return images, [read_depth(Path(root) / name, scale) for name in video["depth_file_names"]]
+
+
 def track_dataset(tracker: Tracker, root: Path, out: Path, progress: bool = True) -> Path:
     """Track every video of a YouTube-VIS dataset folder into one results file."""
     data = ytvis.load(Path(root) / "annotations.json")
     results = []
     for video in tqdm(data["videos"], desc="tracking", unit="video", disable=not progress):
-        images = [read_rgb(Path(root) / name) for name in video["file_names"]]
-        depths = None
-        if tracker.model.cfg.in_channels == 4:
-            if "depth_file_names" not in video:
-                raise ValueError(f"the weights expect RGB-D, but video {video['id']} of {root} lists no depth_file_names")
-            scale = video.get("depth_scale", 0.001)
-            depths = [read_depth(Path(root) / name, scale) for name in video["depth_file_names"]]
+        images, depths = read_video(root, video, tracker.model.cfg.in_channels)
         results += results_entries(tracker.track(images, depths), video["id"])
     out.mkdir(parents=True, exist_ok=True)
     path = out / "results.json"

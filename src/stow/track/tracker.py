@@ -134,14 +134,12 @@ class TrackingSession:
                  similarity: str = "max"):
         check_stow_network(model)
         self.model, self.input_size, self.delta_score = model.eval(), input_size, delta_score
-        self.device = next(model.parameters()).device
         self.associator = Associator(delta_score, delta_match, similarity)
         self.features: list = []
 
     @torch.no_grad()
     def step(self, image: np.ndarray, depth: np.ndarray | None = None) -> list[SeenObject]:
-        check_depth(self.model, depth is not None)
-        frame = prepare([image], self.input_size, None if depth is None else [depth]).to(self.device)
+        frame = sequence_input(self.model, [image], self.input_size, None if depth is None else [depth])
         self.features.append(self.model.encode(frame))
         t = len(self.features) - 1
         final = self.model.decode(self.features, batch=1, frames=len(self.features))["layers"][-1]
