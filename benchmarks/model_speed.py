@@ -20,10 +20,9 @@ import torch
 
 from stow.config import load_config
 from stow.data.dataset import SequenceDataset, collate
-from stow.model.stow import STOW
+from stow.model import build_model
 from stow.sim.generate import GenerateConfig, generate
-from stow.train.loop import TrainingStep
-from stow.train.losses import STOWCriterion
+from stow.train.loop import TrainingStep, build_criterion
 
 
 def timed(fn, repeats: int) -> list[float]:
@@ -58,10 +57,11 @@ def main() -> None:
             data = Path(tmp) / size
             generate(GenerateConfig(scene="tabletop", split="test", sequences=1, frames=15, width=width,
                                     height=height, seed=1), data, progress=False)
+            all_frames = collate([SequenceDataset(data, 15, (width, height))[0]])["frames"].to(device)
             for path, name, overrides in runs:
                 cfg = load_config(path, ["model.pretrained=false", *overrides])
-                model = STOW.from_config(cfg.model).to(device)
-                step = TrainingStep(model, STOWCriterion(cfg.loss)).to(device)
+                model = build_model(cfg.model).to(device)
+                step = TrainingStep(model, build_criterion(cfg)).to(device)
                 optimizer = torch.optim.AdamW(step.parameters(), lr=1e-5)
                 train_set = SequenceDataset(data, cfg.train.frames, (width, height), augment=True)
                 batch = collate([train_set[0]])
@@ -73,8 +73,6 @@ def main() -> None:
                     optimizer.zero_grad()
                     losses["total"].backward()
                     optimizer.step()
-
-                all_frames = collate([SequenceDataset(data, 15, (width, height))[0]])["frames"].to(device)
 
                 @torch.no_grad()
                 def inference():

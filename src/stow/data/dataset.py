@@ -71,9 +71,7 @@ class SequenceDataset(torch.utils.data.Dataset):
         return len(self.videos)
 
     def frame_indices(self, length: int, rng: np.random.Generator) -> list[int]:
-        if length >= self.frames:
-            return sorted(rng.choice(length, size=self.frames, replace=False).tolist())
-        return sorted(rng.choice(length, size=self.frames, replace=True).tolist())
+        return sorted(rng.choice(length, size=self.frames, replace=length < self.frames).tolist())
 
     def load_frame(self, video: dict, t: int, rng: np.random.Generator | None):
         """(image [C, H, W] float32, masks [n, H, W] bool, ids [n]) of frame t, resized and augmented."""
