@@ -9,6 +9,8 @@ import pytest
 from stow.sim.generate import GenerateConfig, generate
 
 TINY = dict(width=96, height=72)
+TINY_NETWORK = ["model.pretrained=false", "model.hidden_dim=32", "model.num_queries=8", "model.nheads=2",
+                "model.dim_feedforward=64", "model.dec_layers=2", "model.mask_dim=16", "model.track_dim=16"]
 
 
 @pytest.fixture(scope="session")

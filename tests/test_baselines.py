@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from conftest import TINY_NETWORK
 
 from stow.baselines.minvis import MinVIS, match_queries, track_scores
 from stow.baselines.sift import SiftTracker, assign, count_matches, descriptors, link
@@ -40,9 +41,7 @@ def box(shape: tuple[int, int], top: int, left: int, height: int, width: int) ->
 
 def tiny_model(multi_frame: bool = False) -> STOW:
     torch.manual_seed(0)
-    cfg = load_config(None, ["model.pretrained=false", "model.hidden_dim=32", "model.num_queries=8", "model.nheads=2",
-                             "model.dim_feedforward=64", "model.dec_layers=2", "model.mask_dim=16",
-                             "model.track_dim=16", f"model.multi_frame={str(multi_frame).lower()}"]).model
+    cfg = load_config(None, TINY_NETWORK + [f"model.multi_frame={str(multi_frame).lower()}"]).model
     return STOW.from_config(cfg).eval()
 
 

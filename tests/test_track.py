@@ -7,6 +7,7 @@ import json
 import cv2
 import numpy as np
 import torch
+from conftest import TINY_NETWORK
 
 from stow.cli import main
 from stow.config import load_config
@@ -19,9 +20,7 @@ from stow.weights import load_model, save_weights
 
 def _weights(tmp_path, multi_frame=True):
     torch.manual_seed(0)
-    cfg = load_config(None, ["model.pretrained=false", "model.hidden_dim=32", "model.num_queries=8", "model.nheads=2",
-                             "model.dim_feedforward=64", "model.dec_layers=2", "model.mask_dim=16", "model.track_dim=16",
-                             f"model.multi_frame={str(multi_frame).lower()}"]).model
+    cfg = load_config(None, TINY_NETWORK + [f"model.multi_frame={str(multi_frame).lower()}"]).model
     model = STOW.from_config(cfg)
     return save_weights(tmp_path / "w.safetensors", model, cfg, info={"input_size": "64x48"}), model
 

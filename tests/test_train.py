@@ -12,6 +12,7 @@ import sys
 import time
 
 import pytest
+from conftest import TINY_NETWORK
 
 from stow.config import load_config
 from stow.config import Config
@@ -20,11 +21,7 @@ from stow.train.loop import _optimizer, checkpoint_iteration, lr_factor, train
 from stow.train.losses import STOWCriterion
 from stow.weights import load_model
 
-TINY_MODEL = [
-    "model.pretrained=false", "model.hidden_dim=32", "model.num_queries=8", "model.nheads=2",
-    "model.dim_feedforward=64", "model.dec_layers=2", "model.mask_dim=16", "model.track_dim=16",
-    "loss.num_points=256", "train.size=[64,48]", "train.frames=3", "train.log_every=1",
-]
+TINY_MODEL = TINY_NETWORK + ["loss.num_points=256", "train.size=[64,48]", "train.frames=3", "train.log_every=1"]
 
 
 def _rows(path):

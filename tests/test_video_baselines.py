@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from conftest import TINY_NETWORK
 
 from stow.baselines.minvis import MinVIS
 from stow.baselines.video_queries import VideoQueryTracker, query_tracks
@@ -23,9 +24,7 @@ from stow.weights import load_model
 
 CLASSES = {"mask2former_video": Mask2FormerVideo, "vita": VITA}
 
-TINY = ["model.pretrained=false", "model.hidden_dim=32", "model.num_queries=8", "model.nheads=2",
-        "model.dim_feedforward=64", "model.dec_layers=2", "model.mask_dim=16", "model.track_dim=16",
-        "model.multi_frame=false", "model.object_enc_layers=1", "model.object_dec_layers=3"]
+TINY = TINY_NETWORK + ["model.multi_frame=false", "model.object_enc_layers=1", "model.object_dec_layers=3"]
 
 
 def tiny(architecture: str):
