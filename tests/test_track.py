@@ -4,29 +4,22 @@ from __future__ import annotations
 
 import json
 
+import shutil
+
 import cv2
 import numpy as np
 import torch
-from conftest import TINY_NETWORK
+from conftest import tiny_network, tiny_weights
 
 from stow.cli import main
-from stow.config import load_config
 from stow.data import ytvis
-from stow.model.stow import STOW
 from stow.data.images import read_rgb
 from stow.track.tracker import Tracker, TrackingSession
-from stow.weights import load_model, save_weights
-
-
-def _weights(tmp_path, multi_frame=True):
-    torch.manual_seed(0)
-    cfg = load_config(None, TINY_NETWORK + [f"model.multi_frame={str(multi_frame).lower()}"]).model
-    model = STOW.from_config(cfg)
-    return save_weights(tmp_path / "w.safetensors", model, cfg, info={"input_size": "64x48"}), model
+from stow.weights import load_model
 
 
 def test_weights_round_trip(tmp_path):
-    path, model = _weights(tmp_path)
+    path, model = tiny_weights(tmp_path / "w.safetensors"), tiny_network()
     loaded = load_model(path)
     frames = torch.rand(1, 2, 3, 48, 64)
     model.eval()
@@ -36,7 +29,7 @@ def test_weights_round_trip(tmp_path):
 
 
 def test_track_cli_writes_results_masks_and_overlays(tmp_path, tabletop_dir):
-    path, _ = _weights(tmp_path)
+    path = tiny_weights(tmp_path / "w.safetensors")
     video = ytvis.load(tabletop_dir / "annotations.json")["videos"][0]
     frames_dir = tmp_path / "frames"
     frames_dir.mkdir()
@@ -57,10 +50,31 @@ def test_track_cli_writes_results_masks_and_overlays(tmp_path, tabletop_dir):
     assert {r["video_id"] for r in everything} == {1, 2}
 
 
+def test_rgbd_weights_track_a_dataset_with_its_depth(tmp_path, tabletop_dir):
+    path = tiny_weights(tmp_path / "rgbd.safetensors", in_channels=4)
+    assert main(["track", "--weights", str(path), "--data", str(tabletop_dir), "--out", str(tmp_path / "out"),
+                 "--quiet", "--score-threshold", "0"]) == 0
+    results = ytvis.load(tmp_path / "out/results.json")
+    assert {r["video_id"] for r in results} == {1, 2}
+
+
+def test_rgbd_weights_refuse_a_dataset_without_depth(tmp_path, tabletop_dir, capsys):
+    rgb_only = tmp_path / "rgb-only"
+    shutil.copytree(tabletop_dir, rgb_only)
+    data = ytvis.load(rgb_only / "annotations.json")
+    for video in data["videos"]:
+        del video["depth_file_names"]
+    ytvis.write_json_atomic(rgb_only / "annotations.json", data)
+    path = tiny_weights(tmp_path / "rgbd.safetensors", in_channels=4)
+    assert main(["track", "--weights", str(path), "--data", str(rgb_only), "--out", str(tmp_path / "out"), "--quiet"]) == 1
+    assert f"these weights take RGB-D frames, but videos of {rgb_only} list no depth images" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def test_online_session_matches_offline_without_multi_frame(tmp_path, tabletop_dir):
     """Without multi-frame attention each frame's tokens do not depend on the others, so stepping
     one snapshot at a time must give the same ids as tracking the whole sequence."""
-    _, model = _weights(tmp_path, multi_frame=False)
+    model = tiny_network(multi_frame=False)
     video = ytvis.load(tabletop_dir / "annotations.json")["videos"][0]
     images = [read_rgb(tabletop_dir / name) for name in video["file_names"]]
     tracks = Tracker(model, (64, 48), delta_score=0.0).track(images)

@@ -110,7 +110,7 @@ def cmd_demo(args) -> int:
     the first tabletop sequence with the shipped weights and draw the tracks."""
     from stow.data import ytvis
     from stow.data.check import check_dataset
-    from stow.pretrained import default_weights
+    from stow.pretrained import weights_for_data
     from stow.sim.generate import GenerateConfig, generate
     from stow.track.run import load_tracker, read_video
     from stow.viz import contact_sheet, save_png, tracks_sheet
@@ -125,10 +125,12 @@ def cmd_demo(args) -> int:
         sheet = save_png(args.out / f"{scene}.png", contact_sheet(out, annotations[scene], 0))
         print(f"{scene}: {out} ({summary.videos} videos, {summary.frames} frames, "
               f"{summary.objects} objects, {100 * summary.hidden_rate:.0f}% hidden) -> {sheet}")
-    images, _ = read_video(args.out / "tabletop", annotations["tabletop"]["videos"][0])
-    tracks = load_tracker(default_weights()).track(images)
+    weights = weights_for_data("tabletop", has_depth=True)  # generated data always has depth
+    tracker = load_tracker(weights)
+    images, depths = read_video(args.out / "tabletop", annotations["tabletop"]["videos"][0], tracker.model.cfg.in_channels)
+    tracks = tracker.track(images, depths)
     sheet = save_png(args.out / "tabletop-tracked.png", tracks_sheet(images, tracks))
-    print(f"tracked the tabletop sequence with the shipped weights: {len(tracks)} tracks -> {sheet}")
+    print(f"tracked the tabletop sequence with the shipped weights {weights.name}: {len(tracks)} tracks -> {sheet}")
     return 0
 
 
@@ -146,6 +148,18 @@ def cmd_train(args) -> int:
     return 0
 
 
+def _shipped_weights_for_track(args) -> Path:
+    """The shipped weights of --scene: RGB-D for --depth images, or for a --data folder with depth
+    when RGB-D weights are shipped for the scene; RGB otherwise."""
+    from stow.pretrained import shipped_weights, weights_for_data
+
+    if args.data is None:
+        return shipped_weights(args.scene, depth=args.depth is not None)
+    from stow.data import ytvis
+
+    return weights_for_data(args.scene, ytvis.has_depth(ytvis.load(args.data / "annotations.json")["videos"]))
+
+
 def cmd_track(args) -> int:
     from stow.track.run import load_tracker, track_dataset, track_frames
 
@@ -155,12 +169,18 @@ def cmd_track(args) -> int:
         import torch
 
         args.device = "cuda" if torch.cuda.is_available() else "cpu"
-    if args.weights is None:
-        from stow.pretrained import default_weights
-
-        args.weights = default_weights()
+    if args.data is not None and args.depth is not None:
+        raise ValueError("--depth goes with --input; with --data the dataset's own depth images are used")
+    shipped = args.weights is None
+    if shipped:
+        args.weights = _shipped_weights_for_track(args)
     tracker = load_tracker(args.weights, args.device, delta_score=args.score_threshold,
                            delta_match=args.match_threshold, similarity=args.similarity)
+    if shipped:
+        from stow.pretrained import describe
+
+        print(f"tracking with the shipped {describe(args.scene, tracker.model.cfg.in_channels == 4)} weights "
+              f"{args.weights.name}")
     if args.data is not None:
         print(f"wrote {track_dataset(tracker, args.data, args.out, progress=not args.quiet)}")
     else:
@@ -219,7 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.set_defaults(func=cmd_train)
 
     track = sub.add_parser("track", help="segment and track the objects of a sequence (or of a whole dataset)")
-    track.add_argument("--weights", type=Path, help="weights file (default: the shipped CPU tabletop weights)")
+    track.add_argument("--weights", type=Path, help="weights file (default: the shipped weights of --scene)")
+    track.add_argument("--scene", choices=["tabletop", "shelf"], default="tabletop",
+                       help="whose shipped weights to use without --weights: RGB-D ones for --depth, or for --data "
+                            "with depth where shipped, RGB ones otherwise (docs/weights.md)")
     track.add_argument("--input", help="a folder of frames (sorted by name) or a glob, in capture order")
     track.add_argument("--depth", help="matching depth PNGs (16-bit millimetres), for RGB-D weights")
     track.add_argument("--data", type=Path, help="track every video of this dataset folder instead")

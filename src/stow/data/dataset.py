@@ -60,7 +60,7 @@ class SequenceDataset(torch.utils.data.Dataset):
             if a.get("video_id") not in self.tracks:
                 raise ValueError(f"{path}: annotation {a.get('id')} refers to video {a.get('video_id')!r}, which is not listed")
             self.tracks[a["video_id"]].append(a)
-        if depth and any("depth_file_names" not in v for v in self.videos):
+        if depth and not ytvis.has_depth(self.videos):
             raise ValueError(f"{path}: depth was asked for, but some videos have no depth_file_names")
         self.frames, self.size, self.augment = frames, size, augment
         self.colour_jitter, self.rotation_degrees, self.depth = colour_jitter, rotation_degrees, depth

@@ -61,6 +61,11 @@ def dataset_file(videos: list[dict], annotations: list[dict], info: dict) -> dic
     }
 
 
+def has_depth(videos: list[dict]) -> bool:
+    """Whether every video lists depth images (stow's depth_file_names)."""
+    return all("depth_file_names" in v for v in videos)
+
+
 def load(path: Path) -> dict:
     with open(path) as f:
         return json.load(f)

@@ -95,6 +95,9 @@ def read_video(root: Path, video: dict, in_channels: int = 3) -> tuple[list[np.n
 def track_dataset(tracker: Tracker, root: Path, out: Path, progress: bool = True) -> Path:
     """Track every video of a YouTube-VIS dataset folder into one results file."""
     data = ytvis.load(Path(root) / "annotations.json")
+    if tracker.model.cfg.in_channels == 4 and not ytvis.has_depth(data["videos"]):  # before any work is done
+        raise ValueError(f"these weights take RGB-D frames, but videos of {root} list no depth images "
+                         "(depth_file_names); use RGB weights")
     results = []
     for video in tqdm(data["videos"], desc="tracking", unit="video", disable=not progress):
         images, depths = read_video(root, video, tracker.model.cfg.in_channels)
