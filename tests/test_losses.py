@@ -65,6 +65,18 @@ def test_uncertain_points_concentrate_on_the_uncertain_region():
     assert torch.equal(coords, again)
 
 
+def test_batched_matching_equals_matching_each_item_alone():
+    torch.manual_seed(0)
+    logits, masks = torch.randn(3, 6, 2), torch.randn(3, 6, 8, 8)
+    gt = [torch.rand(4, 16, 16) > 0.5, torch.zeros(0, 16, 16, dtype=torch.bool), torch.rand(2, 16, 16) > 0.5]
+    matcher = HungarianMatcher(num_points=64)
+    batched = matcher.match_batch(logits, masks, gt, generator=torch.Generator().manual_seed(3))
+    g = torch.Generator().manual_seed(3)  # items without objects draw no points, so the streams line up
+    alone = [matcher.match(logits[i], masks[i], gt[i], generator=g) for i in range(3)]
+    assert [(q.tolist(), r.tolist()) for q, r in batched] == [(q.tolist(), r.tolist()) for q, r in alone]
+    assert len(batched[0][0]) == 4 and len(batched[1][0]) == 0 and len(batched[2][0]) == 2
+
+
 def test_matcher_recovers_a_permutation_and_rejects_distractors():
     gt = torch.stack([
         _region(slice(0, 4), slice(0, 4), (8, 8)),

@@ -11,7 +11,7 @@ from safetensors.torch import save_file
 
 from stow.config import ModelConfig
 from stow.model import STOW, MSDeformAttn, build_backbone
-from stow.model.backbone import normalise_images, packaged_mobilenet_weights
+from stow.model.backbone import FrozenBatchNorm2d, conv_norm, normalise_images, packaged_mobilenet_weights
 from stow.model.decoder import attention_mask
 from stow.model.msdeform_attn import ms_deform_attn_sample
 
@@ -100,6 +100,22 @@ def test_mobilenet_loads_torchvision_imagenet_file_strictly():
         odd = net(torch.rand(1, 3, 49, 65))
     assert [tuple(o.shape) for o in outs] == [(1, 24, 12, 16), (1, 32, 6, 8), (1, 96, 3, 4), (1, 1280, 2, 2)]
     assert [tuple(o.shape[-2:]) for o in odd] == [(13, 17), (7, 9), (4, 5), (2, 3)]  # ceil(size / stride)
+
+
+@pytest.mark.parametrize("groups", [1, 8])
+def test_folded_frozen_batch_norm_equals_conv_then_norm_in_value_and_gradient(groups):
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(8, 16 if groups == 1 else 8, 3, 2, 1, groups=groups, bias=False)
+    norm = FrozenBatchNorm2d(conv.out_channels)
+    for name in ("weight", "bias", "running_mean"):
+        getattr(norm, name).normal_()
+    norm.running_var.uniform_(0.5, 2.0)
+    x = torch.randn(2, 8, 9, 11)
+    folded = conv_norm(conv, norm, x)
+    (grad_folded,) = torch.autograd.grad(folded.square().sum(), conv.weight)
+    plain = norm(conv(x))
+    (grad_plain,) = torch.autograd.grad(plain.square().sum(), conv.weight)
+    assert torch.allclose(folded, plain, atol=1e-5) and torch.allclose(grad_folded, grad_plain, rtol=1e-4, atol=1e-4)
 
 
 def test_normalisation_is_imagenet_on_rgb_and_leaves_depth():

@@ -78,7 +78,8 @@ class TrainConfig:
     clip_grad_norm: float = 0.01  # full-model gradient norm clipping; 0 = off
     colour_jitter: float = 0.3
     rotation_degrees: float = 10.0
-    amp: bool = True  # mixed precision where CUDA is present
+    amp: bool = True  # mixed precision where CUDA is present (float16 with loss scaling)
+    cpu_bfloat16: bool = False  # bfloat16 autocast on CPU: faster where the CPU has AMX, not bit-comparable with float32
     checkpoint_every: int = 200
     eval_every: int = 1000
     log_every: int = 10

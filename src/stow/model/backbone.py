@@ -12,6 +12,7 @@ import importlib.util
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from stow.config import ModelConfig
@@ -44,27 +45,44 @@ class FrozenBatchNorm2d(nn.Module):
         state_dict.pop(prefix + "num_batches_tracked", None)  # in torchvision files; meaningless when frozen
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
-    def forward(self, x: Tensor) -> Tensor:
+    def scale_shift(self) -> tuple[Tensor, Tensor]:
         scale = self.weight * (self.running_var + self.eps).rsqrt()
-        shift = self.bias - self.running_mean * scale
+        return scale, self.bias - self.running_mean * scale
+
+    def forward(self, x: Tensor) -> Tensor:
+        scale, shift = self.scale_shift()
         return x * scale[None, :, None, None] + shift[None, :, None, None]
 
 
-def _conv_norm_relu6(inp: int, out: int, kernel: int, stride: int = 1, groups: int = 1) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(inp, out, kernel, stride, (kernel - 1) // 2, groups=groups, bias=False),
-        FrozenBatchNorm2d(out),
-        nn.ReLU6(inplace=True),
-    )
+def conv_norm(conv: nn.Conv2d, norm: FrozenBatchNorm2d, x: Tensor) -> Tensor:
+    """norm(conv(x)) as one convolution: the frozen affine folds into the kernel and a bias, which
+    saves two passes over the activation map in the forward and two in the backward."""
+    scale, shift = norm.scale_shift()
+    weight = conv.weight * scale.to(conv.weight.dtype)[:, None, None, None]
+    return F.conv2d(x, weight, shift.to(conv.weight.dtype), conv.stride, conv.padding, conv.dilation, conv.groups)
+
+
+class ConvNormReLU6(nn.Sequential):
+    """torchvision's Conv2dNormActivation (conv, batch norm, ReLU6) under its names, run as one folded conv."""
+
+    def __init__(self, inp: int, out: int, kernel: int, stride: int = 1, groups: int = 1):
+        super().__init__(
+            nn.Conv2d(inp, out, kernel, stride, (kernel - 1) // 2, groups=groups, bias=False),
+            FrozenBatchNorm2d(out),
+            nn.ReLU6(inplace=True),
+        )
+
+    def forward(self, x: Tensor) -> Tensor:
+        return F.relu6(conv_norm(self[0], self[1], x), inplace=True)
 
 
 class InvertedResidual(nn.Module):
     def __init__(self, inp: int, out: int, stride: int, expand: int):
         super().__init__()
         hidden = int(round(inp * expand))
-        layers = [] if expand == 1 else [_conv_norm_relu6(inp, hidden, 1)]
+        layers = [] if expand == 1 else [ConvNormReLU6(inp, hidden, 1)]
         layers += [
-            _conv_norm_relu6(hidden, hidden, 3, stride, groups=hidden),
+            ConvNormReLU6(hidden, hidden, 3, stride, groups=hidden),
             nn.Conv2d(hidden, out, 1, bias=False),
             FrozenBatchNorm2d(out),
         ]
@@ -72,7 +90,11 @@ class InvertedResidual(nn.Module):
         self.residual = stride == 1 and inp == out
 
     def forward(self, x: Tensor) -> Tensor:
-        y = self.conv(x)
+        *activated, project, norm = self.conv
+        y = x
+        for layer in activated:
+            y = layer(y)
+        y = conv_norm(project, norm, y)
         return x + y if self.residual else y
 
 
@@ -89,13 +111,13 @@ class MobileNetV2(nn.Module):
 
     def __init__(self, in_channels: int = 3):
         super().__init__()
-        layers = [_conv_norm_relu6(in_channels, 32, 3, stride=2)]
+        layers = [ConvNormReLU6(in_channels, 32, 3, stride=2)]
         inp = 32
         for expand, out, repeats, stride in self._settings:
             for i in range(repeats):
                 layers.append(InvertedResidual(inp, out, stride if i == 0 else 1, expand))
                 inp = out
-        layers.append(_conv_norm_relu6(inp, 1280, 1))
+        layers.append(ConvNormReLU6(inp, 1280, 1))
         self.features = nn.Sequential(*layers)
 
     def forward(self, x: Tensor) -> list[Tensor]:
@@ -125,10 +147,10 @@ class Bottleneck(nn.Module):
             self.downsample = nn.Sequential(nn.Conv2d(inp, out, 1, stride, bias=False), FrozenBatchNorm2d(out))
 
     def forward(self, x: Tensor) -> Tensor:
-        identity = x if self.downsample is None else self.downsample(x)
-        y = self.relu(self.bn1(self.conv1(x)))
-        y = self.relu(self.bn2(self.conv2(y)))
-        return self.relu(self.bn3(self.conv3(y)) + identity)
+        identity = x if self.downsample is None else conv_norm(*self.downsample, x)
+        y = self.relu(conv_norm(self.conv1, self.bn1, x))
+        y = self.relu(conv_norm(self.conv2, self.bn2, y))
+        return self.relu(conv_norm(self.conv3, self.bn3, y) + identity)
 
 
 class ResNet50(nn.Module):
@@ -153,7 +175,7 @@ class ResNet50(nn.Module):
             self.add_module(f"layer{index}", nn.Sequential(*layer))
 
     def forward(self, x: Tensor) -> list[Tensor]:
-        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
+        x = self.maxpool(self.relu(conv_norm(self.conv1, self.bn1, x)))
         outs = []
         for layer in (self.layer1, self.layer2, self.layer3, self.layer4):
             x = layer(x)

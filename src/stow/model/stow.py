@@ -55,7 +55,9 @@ class SegmentationNetwork(nn.Module):
         """images [N, C, H, W]: RGB in [0, 1], then depth in metres when in_channels is 4."""
         if images.dim() != 4 or images.shape[1] != self.cfg.in_channels:
             raise ValueError(f"expected images [N, {self.cfg.in_channels}, H, W], got {list(images.shape)}")
-        mask_features, multi_scale = self.pixel_decoder(self.backbone(normalise_images(images)))
+        # channels-last: the convolutions' fast layout, and the pixel decoder's flattening to tokens becomes free
+        images = normalise_images(images).contiguous(memory_format=torch.channels_last)
+        mask_features, multi_scale = self.pixel_decoder(self.backbone(images))
         return FrameFeatures(mask_features, tuple(multi_scale))
 
     def decode(self, features: FrameFeatures, batch: int, frames: int) -> dict:

@@ -229,6 +229,8 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: lr_factor(it, cfg.train))
     use_amp = cfg.train.amp and device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+    autocast = dict(device_type=device.type, dtype=torch.float16 if use_amp else torch.bfloat16,
+                    enabled=use_amp or (cfg.train.cpu_bfloat16 and device.type == "cpu"))
     done = load_checkpoint(run, step, optimizer, scheduler, scaler) if resume and saved is not None else 0
 
     data = SequenceDataset(cfg.train.data, cfg.train.frames, cfg.train.size, augment=True,
@@ -260,7 +262,7 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
             batches = None
             continue
         frames = batch["frames"].to(device, non_blocking=True)
-        with torch.autocast(device.type, dtype=torch.float16, enabled=use_amp):
+        with torch.autocast(**autocast):
             losses = trainer(frames, _to(batch["targets"], device))
         total = losses["total"].item()
         non_finite = 0 if math.isfinite(total) else non_finite + 1

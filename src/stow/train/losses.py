@@ -18,7 +18,17 @@ from torch import nn
 
 from stow.config import LossConfig
 from stow.train.matcher import HungarianMatcher
+from stow.train.set_criterion import SetCriterion
 from stow.train.points import point_sample, uncertain_points
+
+
+@dataclass
+class FrameTarget:
+    """One frame's ground truth as the losses read it."""
+
+    masks: torch.Tensor  # float [n, H, W], 0/1
+    ids: torch.Tensor  # long [n]
+    small: torch.Tensor  # bool [n, h, w]: the masks at the prediction's resolution
 
 
 @dataclass
@@ -91,62 +101,52 @@ def contrastive_loss(
     return _mean_or_zero(dist[positive] ** 2, dist) + _mean_or_zero(hinge**2 if squared_negatives else hinge, dist)
 
 
-class STOWCriterion(nn.Module):
+class STOWCriterion(SetCriterion):
     """The total loss and its named terms. Owns the learnable InfoNCE temperature: optimise its parameters too."""
 
-    def __init__(self, cfg: LossConfig):
-        super().__init__()
-        self.cfg = cfg
-        self.matcher = HungarianMatcher(cfg.class_weight, cfg.mask_weight, cfg.dice_weight, cfg.num_points)
+    def __init__(self, cfg: LossConfig, matcher: HungarianMatcher | None = None):
+        super().__init__(cfg, matcher)
         self.logit_scale = nn.Parameter(torch.tensor(float(cfg.logit_scale_init)))
 
-    def forward(self, outputs: dict, targets: list[list[dict]]) -> dict[str, torch.Tensor]:
-        """Named terms: class, mask, dice (summed over layers[1:]; per layer as class_1..class_L etc.),
-        contrastive and softmax (final layer), and their weighted sum, total."""
-        layers = outputs["layers"][1:]
-        device = layers[-1]["logits"].device
-        h, w = layers[-1]["masks"].shape[-2:]
-        frames = [[self._frame(f, device, (h, w)) for f in seq] for seq in targets]
-        losses = {}
-        for i, layer in enumerate(layers, start=1):
-            matches = [
-                [self._match(layer, b, t, *frame) for t, frame in enumerate(seq)] for b, seq in enumerate(frames)
-            ]
-            losses[f"class_{i}"] = self._class_loss(layer["logits"], matches)
-            losses[f"mask_{i}"], losses[f"dice_{i}"] = self._mask_losses(layer["masks"], frames, matches)
-        for name in ("class", "mask", "dice"):
-            losses[name] = sum(losses[f"{name}_{i}"] for i in range(1, len(layers) + 1))
-        track = layers[-1]["track"].float()  # `matches` is now the final layer's
-        losses["contrastive"] = self._contrastive(track, matches)
-        losses["softmax"] = self._softmax(track, matches)
-        cfg = self.cfg
-        losses["total"] = (
-            cfg.class_weight * losses["class"]
-            + cfg.mask_weight * losses["mask"]
-            + cfg.dice_weight * losses["dice"]
-            + cfg.contrastive_weight * losses["contrastive"]
-            + cfg.softmax_weight * losses["softmax"]
-        )
-        return losses
+    def weights(self) -> dict[str, float]:
+        return {**super().weights(), "contrastive": self.cfg.contrastive_weight, "softmax": self.cfg.softmax_weight}
 
-    @staticmethod
-    def _frame(target: dict, device: torch.device, size: tuple[int, int]):
-        """Ground truth on the outputs' device, plus its masks at the prediction's resolution for IoU."""
-        masks, ids = target["masks"].to(device), target["ids"].to(device)
-        small = F.adaptive_avg_pool2d(masks.float(), size) >= 0.5 if len(masks) else masks.new_zeros((0, *size))
-        return masks, ids, small
+    def prepare(self, targets: list[list[dict]], final: dict) -> list[list[FrameTarget]]:
+        """Ground truth on the outputs' device as float masks (cast once for every layer's sampling),
+        plus its masks at the prediction's resolution for the negatives' IoU."""
+        device, size = final["logits"].device, final["masks"].shape[-2:]
+        frames = []
+        for seq in targets:
+            frames.append([])
+            for frame in seq:
+                masks = frame["masks"].to(device).float()
+                small = (F.adaptive_avg_pool2d(masks, size) >= 0.5 if len(masks)
+                         else masks.new_zeros((0, *size), dtype=torch.bool))
+                frames[-1].append(FrameTarget(masks, frame["ids"].to(device), small))
+        return frames
 
-    def _match(self, layer: dict, b: int, t: int, masks, ids, small) -> FrameMatch:
-        pred = layer["masks"][b, t]
-        queries, gt = self.matcher.match(layer["logits"][b, t], pred, masks)
-        negatives = torch.ones(pred.shape[0], dtype=torch.bool, device=pred.device)
-        negatives[queries] = False
-        if len(small):
-            with torch.no_grad():
-                negatives &= mask_iou(pred > 0, small).max(1).values < self.cfg.negative_iou
-        return FrameMatch(queries, gt, ids[gt], negatives)
+    def match(self, layer: dict, prepared: list[list[FrameTarget]]) -> list[list[FrameMatch]]:
+        """Every frame of the batch matched in one call; negatives are unmatched queries whose mask
+        overlaps no object by negative_iou or more."""
+        masks = layer["masks"].flatten(0, 1)
+        flat = [frame for seq in prepared for frame in seq]
+        pairs = self.matcher.match_batch(layer["logits"].flatten(0, 1), masks, [f.masks for f in flat])
+        matches = []
+        for pred, frame, (queries, gt) in zip(masks, flat, pairs):
+            negatives = torch.ones(pred.shape[0], dtype=torch.bool, device=pred.device)
+            negatives[queries] = False
+            if len(frame.small):
+                with torch.no_grad():
+                    negatives &= mask_iou(pred > 0, frame.small).max(1).values < self.cfg.negative_iou
+            matches.append(FrameMatch(queries, gt, frame.ids[gt], negatives))
+        frames = len(prepared[0])
+        return [matches[b * frames:(b + 1) * frames] for b in range(len(prepared))]
 
-    def _class_loss(self, logits: torch.Tensor, matches: list[list[FrameMatch]]) -> torch.Tensor:
+    def final_terms(self, final: dict, matches) -> dict[str, torch.Tensor]:
+        track = final["track"].float()
+        return {"contrastive": self._contrastive(track, matches), "softmax": self._softmax(track, matches)}
+
+    def class_loss(self, logits: torch.Tensor, matches: list[list[FrameMatch]]) -> torch.Tensor:
         """Weighted mean cross-entropy: matched -> object (weight 1), negatives -> no-object
         (no_object_weight), other unmatched queries ignored (their objectness is unclear for unseen objects)."""
         target = torch.ones(logits.shape[:3], dtype=torch.long, device=logits.device)
@@ -159,14 +159,14 @@ class STOWCriterion(nn.Module):
         ce = F.cross_entropy(logits.flatten(0, 2).float(), target.flatten(), reduction="none")
         return (ce * weight.flatten()).sum() / weight.sum()
 
-    def _mask_losses(self, masks: torch.Tensor, frames, matches) -> tuple[torch.Tensor, torch.Tensor]:
+    def mask_losses(self, masks: torch.Tensor, prepared, matches) -> tuple[torch.Tensor, torch.Tensor]:
         """BCE and Dice of matched pairs on importance-sampled points, each summed and divided by the match count."""
         pred, gt = [], []
         for b, seq in enumerate(matches):
             for t, m in enumerate(seq):
                 if len(m.queries):
                     pred.append(masks[b, t, m.queries])
-                    gt.append(frames[b][t][0][m.gt])
+                    gt.append(prepared[b][t].masks[m.gt])
         if not pred:
             zero = masks.sum() * 0.0
             return zero, zero

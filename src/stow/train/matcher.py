@@ -1,4 +1,5 @@
-"""Hungarian matching of one frame's queries to its ground-truth objects (DETR, Mask2Former)."""
+"""Hungarian matching of queries to ground-truth objects (DETR, Mask2Former), for a whole batch of
+frames (or clips) at once: one point-sampling pass and one device-to-host copy per call."""
 
 from __future__ import annotations
 
@@ -35,7 +36,6 @@ class HungarianMatcher:
         self.cost_dice = cost_dice
         self.num_points = num_points
 
-    @torch.no_grad()
     def match(
         self,
         logits: torch.Tensor,
@@ -43,24 +43,49 @@ class HungarianMatcher:
         gt_masks: torch.Tensor,
         generator: torch.Generator | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(query_idx, gt_idx) for logits [Q, 2] (0 = object), mask_logits [Q, h, w] and gt_masks [n, H, W],
-        or clips: mask_logits [Q, T, h, w] and gt_masks [n, T, H, W] (the same points in every frame).
+        """(query_idx, gt_idx) for one item: logits [Q, 2] (0 = object), mask_logits [Q, h, w] and
+        gt_masks [n, H, W], or a clip: mask_logits [Q, T, h, w] and gt_masks [n, T, H, W]."""
+        return self.match_batch(logits[None], mask_logits[None], [gt_masks], generator)[0]
 
-        Both mask sets are scored on the same random points, so resolutions may differ. Indices are
-        LongTensors on the logits' device, sorted by query; n = 0 gives two empty ones.
+    @torch.no_grad()
+    def match_batch(
+        self,
+        logits: torch.Tensor,
+        mask_logits: torch.Tensor,
+        gt_masks: list[torch.Tensor],
+        generator: torch.Generator | None = None,
+    ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """(query_idx, gt_idx) per item for logits [N, Q, 2], mask_logits [N, Q, h, w] (or clips
+        [N, Q, T, h, w]) and N ground-truth stacks [n_i, H, W] (or [n_i, T, H, W]), float or bool.
+
+        Each item's predictions and targets are scored on the same random points (the same in every
+        frame of a clip), so resolutions may differ. Indices are LongTensors on the logits' device,
+        sorted by query; an item without objects gets two empty ones. Items with objects draw their
+        points in order, so the random stream is the same as matching them one by one.
         """
         device = logits.device
-        if gt_masks.shape[0] == 0 or logits.shape[0] == 0:
-            empty = torch.empty(0, dtype=torch.long, device=device)
-            return empty, empty.clone()
-        coords = torch.rand(1, self.num_points, 2, device=device, generator=generator)
-        pred = point_sample(mask_logits.float(), coords.expand(mask_logits.shape[0], -1, -1)).flatten(1)
-        gt = point_sample(gt_masks.to(device).float(), coords.expand(gt_masks.shape[0], -1, -1)).flatten(1)
-        cost = (
-            -self.cost_class * logits.float().softmax(-1)[:, :1]
-            + self.cost_mask * pairwise_bce(pred, gt)
-            + self.cost_dice * pairwise_dice(pred, gt)
-        )
-        rows, cols = linear_sum_assignment(cost.cpu().numpy())
+        empty = torch.empty(0, dtype=torch.long, device=device)
+        result = [(empty, empty.clone()) for _ in gt_masks]
+        items = [i for i, gt in enumerate(gt_masks) if len(gt)] if logits.shape[1] else []
+        if not items:
+            return result
+        queries = mask_logits.shape[1]
+        coords = torch.rand(len(items), self.num_points, 2, device=device, generator=generator)
+        maps = mask_logits[items].float().flatten(1, -3)  # [k, Q * T, h, w]: queries (and frames) as channels
+        pred = point_sample(maps, coords).reshape(len(items), queries, -1)  # [k, Q, T * P]
+        gt = torch.cat([gt_masks[i] for i in items]).to(device)
+        counts = [len(gt_masks[i]) for i in items]
+        gt_coords = coords.repeat_interleave(torch.tensor(counts, device=device), dim=0)
+        gt = point_sample(gt.float(), gt_coords).flatten(1).split(counts)
+        objectness = logits[items].float().softmax(-1)[..., :1]
+        cost = torch.zeros(len(items), queries, max(counts), device=device)
+        for k, (p, g) in enumerate(zip(pred, gt)):
+            cost[k, :, : len(g)] = (
+                -self.cost_class * objectness[k] + self.cost_mask * pairwise_bce(p, g) + self.cost_dice * pairwise_dice(p, g)
+            )
+        cost = cost.cpu().numpy()
         as_long = dict(dtype=torch.long, device=device)
-        return torch.as_tensor(rows, **as_long), torch.as_tensor(cols, **as_long)
+        for k, (i, n) in enumerate(zip(items, counts)):
+            rows, cols = linear_sum_assignment(cost[k, :, :n])
+            result[i] = (torch.as_tensor(rows, **as_long), torch.as_tensor(cols, **as_long))
+        return result

@@ -16,7 +16,7 @@ from torch import nn
 
 from stow.config import LossConfig
 from stow.train.losses import STOWCriterion, point_mask_losses
-from stow.train.matcher import HungarianMatcher
+from stow.train.set_criterion import SetCriterion
 
 
 def clip_targets(frames: list[dict], device: torch.device) -> torch.Tensor:
@@ -31,31 +31,17 @@ def clip_targets(frames: list[dict], device: torch.device) -> torch.Tensor:
     return tracks
 
 
-class VideoCriterion(nn.Module):
-    def __init__(self, cfg: LossConfig):
-        super().__init__()
-        self.cfg = cfg
-        self.matcher = HungarianMatcher(cfg.class_weight, cfg.mask_weight, cfg.dice_weight, cfg.num_points)
+class VideoCriterion(SetCriterion):
+    layers_key = "video_layers"
 
-    def forward(self, outputs: dict, targets: list[list[dict]]) -> dict[str, torch.Tensor]:
-        """Named terms class, mask, dice (summed over layers; per layer as class_1 ...) and total."""
-        layers = outputs["video_layers"][1:]
-        device = layers[-1]["logits"].device
-        tracks = [clip_targets(seq, device) for seq in targets]
-        losses = {}
-        for i, layer in enumerate(layers, start=1):
-            matches = [self.matcher.match(layer["logits"][b], layer["masks"][b].transpose(0, 1), gt)
-                       for b, gt in enumerate(tracks)]
-            losses[f"class_{i}"] = self._class_loss(layer["logits"], matches)
-            losses[f"mask_{i}"], losses[f"dice_{i}"] = self._mask_losses(layer["masks"], tracks, matches)
-        for name in ("class", "mask", "dice"):
-            losses[name] = sum(losses[f"{name}_{i}"] for i in range(1, len(layers) + 1))
-        cfg = self.cfg
-        losses["total"] = (cfg.class_weight * losses["class"] + cfg.mask_weight * losses["mask"]
-                           + cfg.dice_weight * losses["dice"])
-        return losses
+    def prepare(self, targets: list[list[dict]], final: dict) -> list[torch.Tensor]:
+        """One float [K, T, H, W] stack of whole tracks per sequence."""
+        return [clip_targets(seq, final["logits"].device).float() for seq in targets]
 
-    def _class_loss(self, logits: torch.Tensor, matches) -> torch.Tensor:
+    def match(self, layer: dict, tracks: list[torch.Tensor]) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        return self.matcher.match_batch(layer["logits"], layer["masks"].transpose(1, 2), tracks)
+
+    def class_loss(self, logits: torch.Tensor, matches) -> torch.Tensor:
         """Weighted mean CE over [B, Q]: matched -> object (weight 1), the rest -> no-object."""
         target = torch.ones(logits.shape[:2], dtype=torch.long, device=logits.device)
         weight = torch.full(logits.shape[:2], self.cfg.no_object_weight, device=logits.device)
@@ -65,7 +51,7 @@ class VideoCriterion(nn.Module):
         ce = F.cross_entropy(logits.flatten(0, 1).float(), target.flatten(), reduction="none")
         return (ce * weight.flatten()).sum() / weight.sum()
 
-    def _mask_losses(self, masks: torch.Tensor, tracks, matches) -> tuple[torch.Tensor, torch.Tensor]:
+    def mask_losses(self, masks: torch.Tensor, tracks, matches) -> tuple[torch.Tensor, torch.Tensor]:
         """BCE and Dice per matched (object, frame) on importance-sampled points, averaged over those pairs."""
         pred = [masks[b][:, queries].transpose(0, 1).flatten(0, 1) for b, (queries, _) in enumerate(matches)]
         gt = [tracks[b][rows].flatten(0, 1) for b, (_, rows) in enumerate(matches)]
