@@ -47,6 +47,17 @@ def test_short_run_lowers_every_loss_term(tabletop_dir, tmp_path):
     assert model.cfg.hidden_dim == 32 and not model.training
 
 
+def test_a_run_can_use_the_first_sequences_only_and_keep_weights_along_the_way(tabletop_dir, tmp_path):
+    from stow.data.dataset import SequenceDataset
+
+    assert len(SequenceDataset(tabletop_dir, 3, (64, 48), max_videos=1)) == 1
+    cfg = load_config(None, TINY_MODEL + [f"train.data={tabletop_dir}", f"train.out={tmp_path}", "train.iterations=4",
+                                          "train.sequences=1", "train.keep_every=2", "train.checkpoint_every=1000"])
+    train(cfg, progress=False)
+    assert sorted(p.name for p in (tmp_path / "weights").iterdir()) == ["0000002.safetensors", "0000004.safetensors"]
+    assert load_model(tmp_path / "weights" / "0000002.safetensors").cfg.hidden_dim == 32
+
+
 def test_lr_schedule_warms_up_then_steps():
     cfg = load_config(None, ["train.warmup_iters=10", "train.warmup_factor=0.1", "train.lr_steps=[20,30]"]).train
     assert lr_factor(0, cfg) == pytest.approx(0.1)
@@ -131,3 +142,8 @@ def test_a_run_can_start_from_another_architectures_encoder(tmp_path):
     wider = build_model(load_config(None, TINY_MODEL + ["model.hidden_dim=48"]).model)
     with pytest.raises(ValueError, match="does not hold this config's encoder"):
         load_encoder(wider, source)
+    rgbd = build_model(load_config(None, TINY_MODEL + ["model.in_channels=4"]).model)
+    load_encoder(rgbd, source)  # RGB weights start an RGB-D network, its depth channel at zero
+    first = "backbone." + rgbd.backbone.first_conv
+    assert (rgbd.state_dict()[first][:, :3] == source_model.state_dict()[first]).all()
+    assert (rgbd.state_dict()[first][:, 3] == 0).all()

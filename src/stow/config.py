@@ -62,6 +62,7 @@ class LossConfig:
 @dataclass
 class TrainConfig:
     data: str = "data/tabletop-train"
+    sequences: int = 0  # train on the first N videos of `data` only (0 = all): data-size studies on one dataset
     val_data: str | None = None
     out: str = "runs/stow"
     size: tuple[int, int] = (320, 240)  # width, height fed to the network
@@ -81,6 +82,7 @@ class TrainConfig:
     amp: bool = True  # mixed precision where CUDA is present (float16 with loss scaling)
     cpu_bfloat16: bool = False  # bfloat16 autocast on CPU: faster where the CPU has AMX, not bit-comparable with float32
     checkpoint_every: int = 200
+    keep_every: int = 0  # also keep weights/NNNNNNN.safetensors every N iterations (0 = never): accuracy against steps
     eval_every: int = 1000
     log_every: int = 10
     workers: int = 0  # data-loading worker processes

@@ -46,18 +46,23 @@ class SequenceDataset(torch.utils.data.Dataset):
     video always gives the same frames."""
 
     def __init__(self, root: str | Path, frames: int, size: tuple[int, int], augment: bool = False,
-                 colour_jitter: float = 0.3, rotation_degrees: float = 10.0, depth: bool = False, seed: int = 0):
+                 colour_jitter: float = 0.3, rotation_degrees: float = 10.0, depth: bool = False, seed: int = 0,
+                 max_videos: int = 0):
+        """max_videos > 0 keeps the first max_videos videos only."""
         self.root = Path(root)
         path = self.root / "annotations.json"
         if not path.is_file():
             raise FileNotFoundError(f"{path} not found: is {self.root} a dataset folder?")
         data = ytvis.load(path)
-        self.videos = data["videos"]
+        self.videos = data["videos"][:max_videos] if max_videos > 0 else data["videos"]
         if not self.videos:
             raise ValueError(f"{path} holds no videos")
         self.tracks = {v["id"]: [] for v in self.videos}
+        listed = {v.get("id") for v in data["videos"]}
         for a in data["annotations"]:
             if a.get("video_id") not in self.tracks:
+                if a.get("video_id") in listed:
+                    continue  # a video left out by max_videos
                 raise ValueError(f"{path}: annotation {a.get('id')} refers to video {a.get('video_id')!r}, which is not listed")
             self.tracks[a["video_id"]].append(a)
         if depth and not ytvis.has_depth(self.videos):

@@ -68,9 +68,13 @@ ENCODER_PREFIXES = ("backbone.", "pixel_decoder.")
 
 def load_encoder(model: SegmentationNetwork, path: str | Path) -> None:
     """Start the backbone and pixel decoder from a weights file (of any architecture with the same
-    encoder); the decoder keeps its fresh initialisation."""
+    encoder); the decoder keeps its fresh initialisation. RGB weights can start an RGB-D network:
+    the depth channel of the first convolution starts at zero, as from ImageNet."""
     tensors = load_file(str(path))
     own = {k: v for k, v in model.state_dict().items() if k.startswith(ENCODER_PREFIXES)}
+    first = "backbone." + model.backbone.first_conv
+    if first in tensors and tensors[first].shape[1] == 3 and own[first].shape[1] == 4:
+        tensors[first] = torch.cat([tensors[first], tensors[first].new_zeros(tensors[first][:, :1].shape)], dim=1)
     misfit = [k for k, v in own.items() if k not in tensors or tensors[k].shape != v.shape]
     if misfit:
         raise ValueError(f"{path} does not hold this config's encoder ({len(misfit)} of {len(own)} tensors missing "
@@ -235,7 +239,7 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
 
     data = SequenceDataset(cfg.train.data, cfg.train.frames, cfg.train.size, augment=True,
                            colour_jitter=cfg.train.colour_jitter, rotation_degrees=cfg.train.rotation_degrees,
-                           depth=cfg.model.in_channels == 4, seed=cfg.train.seed + done)
+                           depth=cfg.model.in_channels == 4, seed=cfg.train.seed + done, max_videos=cfg.train.sequences)
     val = (SequenceDataset(cfg.train.val_data, cfg.train.frames, cfg.train.size, depth=cfg.model.in_channels == 4,
                            seed=cfg.train.seed) if cfg.train.val_data and rank == 0 else None)
     sampler = torch.utils.data.DistributedSampler(data, world, rank, seed=cfg.train.seed) if world > 1 else None
@@ -289,6 +293,8 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
             bar.set_postfix(loss=f"{total:.3f}")
         if iteration % cfg.train.checkpoint_every == 0 or iteration == cfg.train.iterations:
             save_checkpoint(run, step, cfg, optimizer, scheduler, scaler, iteration)
+        if cfg.train.keep_every and iteration % cfg.train.keep_every == 0:
+            save_weights(run / "weights" / f"{iteration:07d}.safetensors", model, cfg.model, info=_info(cfg, iteration))
         if val is not None and (iteration % cfg.train.eval_every == 0 or iteration == cfg.train.iterations):
             val_log.write({"iteration": iteration, **{k: round(v, 6) for k, v in evaluate_losses(step, val, device).items()}})
     bar.close()
