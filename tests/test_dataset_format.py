@@ -86,7 +86,7 @@ def test_same_arguments_same_bytes_any_workers_or_shards(tmp_path, tabletop_dir)
 
 def test_retries_draw_fresh_streams_and_attempt_zero_keeps_the_old_ones():
     cfg = GenerateConfig(scene="shelf", split="test", seed=3)
-    draws = {(s, a): sequence_rng(cfg, 4, s, a).random() for s in (0, 1) for a in (0, 1, 2)}  # stream, attempt
+    draws = {(s, a): sequence_rng(cfg, 4, s, a).random() for s in (0, 1, 2) for a in (0, 1, 2)}  # stream, attempt
     assert draws[0, 0] == np.random.default_rng([3, 1, 1, 4]).random()  # the seeds of existing datasets
     assert draws[1, 0] == np.random.default_rng([3, 1, 1, 4, 1]).random()
     assert len(set(draws.values())) == len(draws)

@@ -41,6 +41,9 @@ def _add_generate(sub) -> None:
     p.add_argument("--no-removals", action="store_true", help="never pick objects out between frames")
     p.add_argument("--no-occluder", action="store_true", help="never show the arm/hand occluder")
     p.add_argument("--no-depth-noise", action="store_true", help="write exact rendered depth")
+    p.add_argument("--look", choices=["realistic", "plain"], default="realistic",
+                   help="realistic (default): photo and muted materials, room lights, camera effects and stereo "
+                        "depth like a RealSense; plain: the flat look of datasets made before looks existed")
     for name, help_text in [("move", "each object moved"), ("flip", "each object flipped"),
                             ("insert", "shelf: a new object stowed"), ("remove", "an object picked out"),
                             ("occlude", "the occluder in view")]:
@@ -66,7 +69,7 @@ def _generate_config(args):
         scene=args.scene, split=args.split, sequences=args.sequences, frames=frames,
         width=args.size[0], height=args.size[1], seed=args.seed,
         sources=tuple(s.strip() for s in args.assets.split(",") if s.strip()),
-        rates=rates, depth_noise=not args.no_depth_noise,
+        rates=rates, depth_noise=not args.no_depth_noise, look=args.look,
     )
 
 

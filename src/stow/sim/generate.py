@@ -9,7 +9,8 @@ Layout of a dataset folder:
 
 Each sequence is built in a hidden folder and renamed into place when complete, so an interrupted
 run leaves only whole sequences, and a rerun makes just the missing ones. Sequence k's randomness
-depends only on (seed, scene, split, k): any worker, shard or rerun makes the same bytes.
+depends only on (seed, scene, split, k): any worker, shard or rerun makes the same bytes. Its scene,
+depth-noise and look streams are separate, so the look (look.py) changes no object, pose or mask.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from tqdm import tqdm
 
 from stow.data import ytvis
 from stow.sim.assets import SPLITS, object_pool
+from stow.sim.depth_sensor import plain_depth_noise
+from stow.sim.look import LOOKS, sample_appearance
 from stow.sim.physics import Physics
 from stow.sim.protocols import EventRates, SettleError, ShelfBin, Tabletop
 from stow.sim.render import Camera
@@ -39,6 +42,7 @@ FORMAT = "stow-ytvis/1"
 SHELF_KIND_WEIGHT = {"box": 3.0, "bottle": 1.0, "can": 0.7, "pouch": 0.5, "tube": 0.5}  # warehouse bins hold mostly boxes
 OCCLUDED_BELOW = 0.5  # an object with less than half of its silhouette visible is "occluded"
 ATTEMPTS = 3  # draws of a sequence whose scene cannot be settled, before giving up
+SCENE_STREAM, DEPTH_NOISE_STREAM, LOOK_STREAM = 0, 1, 2
 
 
 @dataclass(frozen=True)
@@ -54,10 +58,13 @@ class GenerateConfig:
     rates: EventRates = field(default_factory=EventRates)
     min_mask_pixels: int = 10  # smaller visible slivers are annotated as hidden (null)
     depth_noise: bool = True
+    look: str = "realistic"
 
     def __post_init__(self):
         if self.scene not in SCENES:
             raise ValueError(f"--scene must be one of {SCENES}, not {self.scene!r}")
+        if self.look not in LOOKS:
+            raise ValueError(f"--look must be one of {LOOKS}, not {self.look!r}")
         if self.split not in SPLITS:
             raise ValueError(f"--split must be one of {SPLITS}, not {self.split!r}")
         if self.sequences < 1 or self.frames < 1:
@@ -72,15 +79,21 @@ class GenerateConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> GenerateConfig:
-        d = dict(d)
+        d = _with_look(d)
         d["rates"] = EventRates(**d["rates"])
         d["sources"] = tuple(d["sources"])
         return cls(**d)
 
 
-def sequence_rng(cfg: GenerateConfig, index: int, stream: int = 0, attempt: int = 0) -> np.random.Generator:
-    """Random stream `stream` (0: scene, 1: depth noise) of sequence `index`. Retries (attempt > 0) get
-    fresh streams; attempt 0 keeps the original seeds, so existing datasets stay byte-identical."""
+def _with_look(config: dict) -> dict:
+    """A recorded config; those recorded before there were looks were made with the plain one."""
+    return {**config, "look": config.get("look", "plain")}
+
+
+def sequence_rng(cfg: GenerateConfig, index: int, stream: int = SCENE_STREAM, attempt: int = 0) -> np.random.Generator:
+    """Random stream `stream` (scene, plain depth noise or look) of sequence `index`. Retries
+    (attempt > 0) get fresh streams; attempt 0 keeps the original seeds, so existing datasets stay
+    byte-identical."""
     key = [cfg.seed, SCENES.index(cfg.scene), SPLITS.index(cfg.split), index, stream, attempt]
     return np.random.default_rng(key[: 6 if attempt else 5 if stream else 4])
 
@@ -90,17 +103,14 @@ def _pool(split: str, sources: tuple[str, ...]):
     return object_pool(split, sources)
 
 
-def _noisy_depth(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Structured-light style noise: sigma grows with depth squared, plus a few lost readings."""
-    sigma = rng.uniform(0.001, 0.003) * depth**2
-    noisy = depth + rng.normal(0.0, 1.0, depth.shape) * sigma
-    noisy[rng.random(depth.shape) < 0.003] = 0
-    noisy[depth <= 0] = 0
-    return noisy
-
-
 def _round(values, digits: int = 5) -> list[float]:
     return [round(float(v), digits) for v in np.ravel(values)]
+
+
+def _light_record(light: dict) -> dict:
+    """A light's metadata entry: its arrays and numbers rounded, the rest as they are."""
+    return {k: _round(v) if isinstance(v, np.ndarray) else round(v, 5) if isinstance(v, float) else v
+            for k, v in light.items()}
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:
@@ -127,8 +137,10 @@ def make_sequence(cfg: GenerateConfig, index: int, out: Path) -> int:
 
 def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> int:
     rng = sequence_rng(cfg, index, attempt=attempt)
-    noise_rng = sequence_rng(cfg, index, stream=1, attempt=attempt)
+    noise_rng = sequence_rng(cfg, index, stream=DEPTH_NOISE_STREAM, attempt=attempt)
+    look_rng = sequence_rng(cfg, index, stream=LOOK_STREAM, attempt=attempt)
     room = sample_room(cfg.scene, rng)
+    appearance = sample_appearance(cfg.scene, room.bin_size, cfg.width, look_rng) if cfg.look == "realistic" else None
     pool = _pool(cfg.split, cfg.sources)
     wanted = Tabletop.objects_needed(cfg.frames) if cfg.scene == "tabletop" else cfg.frames + 12
     if len(pool) < wanted and cfg.scene == "tabletop":
@@ -136,7 +148,7 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
     weights = np.array([SHELF_KIND_WEIGHT.get(a.kind, 1.0) if cfg.scene == "shelf" else 1.0 for a in pool])
     picks = rng.choice(len(pool), size=min(wanted, len(pool)), replace=False, p=weights / weights.sum())
     chosen = [pool[k] for k in picks]
-    physics = Physics(build_model(room, chosen, rng, cfg.width, cfg.height))
+    physics = Physics(build_model(room, chosen, rng, cfg.width, cfg.height, appearance))
     if cfg.scene == "tabletop":
         protocol = Tabletop(physics, room, [a.kind for a in chosen], rng, cfg.rates)
     else:
@@ -160,9 +172,16 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
                 order[i] = len(order) + 1
             rgb = camera.rgb()
             depth = camera.depth()
-            if cfg.depth_noise:
-                depth = _noisy_depth(depth, noise_rng)
-            ids = camera.instance_ids()
+            geoms = camera.geom_ids()
+            ids = camera.instances(geoms)
+            if appearance is None:
+                if cfg.depth_noise:
+                    depth = plain_depth_noise(depth, noise_rng)
+            else:
+                if cfg.depth_noise:
+                    focal = camera.intrinsics[0, 0]
+                    depth = appearance.depth.measure(depth, rgb, camera.specular(geoms), focal, look_rng)
+                rgb = appearance.camera.apply(rgb, look_rng)
             visible = camera.visible_fractions()
             _write_png(tmp / "rgb" / f"{t:05d}.png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
             _write_png(tmp / "depth" / f"{t:05d}.png", np.clip(np.round(depth * 1000), 0, 65535).astype(np.uint16))
@@ -217,9 +236,8 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
         "room": {
             "bin_size": _round(room.bin_size) if room.bin_size else None,
             "placement_region": _round(room.region),
-            "lights": [{"pos": _round(li["pos"]), "diffuse": _round(li["diffuse"]),
-                        "directional": li["directional"], "shadow": li["shadow"]} for li in room.lights],
-            "ambient": round(room.ambient, 4),
+            "lights": [_light_record(li) for li in (appearance.lights if appearance else room.lights)],
+            "ambient": round(float(np.mean(appearance.ambient)) if appearance else room.ambient, 4),
         },
         "objects": [
             {"id": video_id * 1000 + k, "placement_order": k, **chosen[i].metadata()}
@@ -227,6 +245,8 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
         ],
         "frames": frames_meta,
     }
+    if appearance is not None:  # plain videos keep the record they had before there were looks
+        video["look"] = appearance.record()
     annotations = []
     for i, k in sorted(order.items(), key=lambda item: item[1]):
         segs = masks[i] + [None] * (cfg.frames - len(masks[i]))
@@ -263,6 +283,7 @@ def _check_or_write_manifest(cfg: GenerateConfig, out: Path, shard: tuple[int, i
     path = out / "dataset.json"
     if path.exists():
         old = ytvis.load(path)
+        old["config"] = _with_look(old["config"])
         if old != manifest:
             raise ValueError(
                 f"{out} already holds a dataset made with other arguments ({path}); "
@@ -330,7 +351,7 @@ def merge(out: Path, parts: list[Path]) -> Path:
     out = Path(out)
     manifests = [ytvis.load(Path(p) / "dataset.json") for p in parts]
     for part, manifest in zip(parts, manifests):
-        if manifest["config"] != manifests[0]["config"]:
+        if _with_look(manifest["config"]) != _with_look(manifests[0]["config"]):
             raise ValueError(
                 f"{part} was made with different arguments than {parts[0]} (see their dataset.json); "
                 "only shards of one dataset merge"

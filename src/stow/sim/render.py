@@ -34,20 +34,38 @@ class Camera:
         depth[depth >= self.physics.model.vis.map.zfar * self.physics.model.stat.extent * 0.99] = 0
         return depth
 
-    def _ids(self, renderer: mujoco.Renderer) -> np.ndarray:
+    def _geoms(self, renderer: mujoco.Renderer) -> np.ndarray:
+        """Geom id of each pixel, -1 where no geom is seen."""
         renderer.update_scene(self.physics.data, "cam")
         seg = renderer.render()
-        geom = seg[..., 0]
-        is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (geom >= 0)
-        ids = np.full(geom.shape, -1, dtype=int)
-        ids[is_geom] = self.physics.geom_object[geom[is_geom]]
+        is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (seg[..., 0] >= 0)
+        return np.where(is_geom, seg[..., 0], -1)
+
+    def _ids(self, renderer: mujoco.Renderer) -> np.ndarray:
+        return self.instances(self._geoms(renderer))
+
+    def instances(self, geoms: np.ndarray) -> np.ndarray:
+        """Pool index of the object each pixel of a geom-id image shows, -1 for background."""
+        ids = np.full(geoms.shape, -1, dtype=int)
+        ids[geoms >= 0] = self.physics.geom_object[geoms[geoms >= 0]]
         return ids
 
-    def instance_ids(self) -> np.ndarray:
+    def geom_ids(self) -> np.ndarray:
+        """Geom id of each pixel of the full-size frame, -1 where no geom is seen."""
         self.renderer.enable_segmentation_rendering()
-        ids = self._ids(self.renderer)
+        geoms = self._geoms(self.renderer)
         self.renderer.disable_segmentation_rendering()
-        return ids
+        return geoms
+
+    def instance_ids(self) -> np.ndarray:
+        return self.instances(self.geom_ids())
+
+    def specular(self, geoms: np.ndarray) -> np.ndarray:
+        """Specular strength of the material each pixel of a geom-id image shows (MuJoCo's 0.5 for
+        geoms without a material, 0 for background)."""
+        model = self.physics.model
+        per_geom = np.where(model.geom_matid >= 0, model.mat_specular[np.maximum(model.geom_matid, 0)], 0.5)
+        return np.where(geoms >= 0, per_geom[np.maximum(geoms, 0)], 0.0)
 
     def visible_fractions(self) -> dict[int, float]:
         """For each active object, the share of its silhouette that is not hidden by anything.

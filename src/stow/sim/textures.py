@@ -106,8 +106,9 @@ def surface(rng: np.random.Generator, size: int = 256) -> np.ndarray:
 
 
 def encode_png(rgb: np.ndarray) -> bytes:
-    """PNG bytes of an RGB image (MuJoCo reads texture files as RGB)."""
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    """PNG bytes of an RGB image (MuJoCo reads texture files as RGB); lightly compressed, since
+    they only pass from here to MuJoCo's decoder."""
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise RuntimeError("OpenCV could not encode a texture as PNG")
     return buf.tobytes()

@@ -1,5 +1,7 @@
 """One sequence's MuJoCo world: the room (table or shelf bin), lights, camera, occluder and a pool
 of object bodies, compiled once. Objects that are not in the scene are parked far out of view.
+An `Appearance` (the realistic look) replaces the plain materials, lights and visual settings; it
+changes no geom, so the physics is the same under both looks.
 """
 
 from __future__ import annotations
@@ -10,6 +12,9 @@ import mujoco
 import numpy as np
 
 from stow.sim.assets import ObjectAsset
+from stow.sim.lighting import DIRECTIONAL_SHADOW_CLIP, SHADOW_MAP_SIZE, SPOT_SHADOW_SCALE, emitters
+from stow.sim.look import Appearance
+from stow.sim.materials import Material, object_material
 from stow.sim.textures import encode_png, product_label, surface
 
 PARK_Z = -20.0  # parked bodies wait this far below the room, out of every camera's view
@@ -90,15 +95,49 @@ def _fmt(values) -> str:
     return " ".join(f"{float(v):.6g}" for v in np.atleast_1d(values))
 
 
-def _room_xml(room: Room, rng: np.random.Generator, assets: dict[str, bytes]) -> tuple[str, str]:
-    """Asset XML and worldbody XML of the room, its lights and camera."""
-    for name in ("floor", "table", "wall"):
-        assets[f"{name}.png"] = encode_png(surface(rng))
-    textures = "".join(
-        f'<texture name="{n}" type="2d" file="{n}.png"/>'
-        f'<material name="{n}" texture="{n}" texrepeat="{r} {r}" specular="{rng.uniform(0, 0.3):.3f}"/>'
-        for n, r in (("floor", 6), ("table", 2), ("wall", 3))
-    )
+def _material_xml(name: str, material: Material, assets: dict[str, bytes], uniform: bool) -> str:
+    """A realistic material; `uniform` repeats the texture every `tile` metres, otherwise it covers
+    each face once."""
+    assets[f"{name}.png"] = encode_png(material.texture)
+    repeat = f'texrepeat="{1 / material.tile:.4f} {1 / material.tile:.4f}" texuniform="true" ' if uniform else ""
+    return (f'<texture name="{name}" type="2d" file="{name}.png"/><material name="{name}" texture="{name}" '
+            f'{repeat}specular="{material.specular:.3f}" shininess="{material.shininess:.3f}"/>')
+
+
+def _light_xml(light: dict) -> str:
+    """A plain look's light, aimed at the room's origin."""
+    return (f'<light pos="{_fmt(light["pos"])}" dir="{_fmt(-light["pos"] / np.linalg.norm(light["pos"]))}" '
+            f'diffuse="{_fmt(light["diffuse"])}" specular="0.2 0.2 0.2" '
+            f'directional="{str(light["directional"]).lower()}" castshadow="{str(light["shadow"]).lower()}"/>')
+
+
+def _emitter_xml(light: dict) -> str:
+    """One emitter of a realistic fitting."""
+    spot = "" if light["directional"] else f' cutoff="{light["cutoff"]:.2f}" exponent="{light["exponent"]:.2f}"'
+    return (f'<light pos="{_fmt(light["pos"])}" dir="{_fmt(light["dir"])}" diffuse="{_fmt(light["diffuse"])}" '
+            f'specular="{_fmt(light["specular"])}" directional="{str(light["directional"]).lower()}" '
+            f'castshadow="{str(light["shadow"]).lower()}"{spot}/>')
+
+
+def _room_xml(room: Room, rng: np.random.Generator, assets: dict[str, bytes],
+              appearance: Appearance | None) -> tuple[str, str]:
+    """Asset XML and worldbody XML of the room, its lights and camera. The plain surfaces are drawn
+    under both looks: the room's sizes are drawn after them from the same stream."""
+    plain = [surface(rng) for _ in range(3)]
+    specular = [rng.uniform(0, 0.3) for _ in range(3)]
+    names = ("floor", "table", "wall")
+    if appearance is None:
+        for name, texture in zip(names, plain):
+            assets[f"{name}.png"] = encode_png(texture)
+        textures = "".join(
+            f'<texture name="{n}" type="2d" file="{n}.png"/>'
+            f'<material name="{n}" texture="{n}" texrepeat="{r} {r}" specular="{spec:.3f}"/>'
+            for (n, r), spec in zip((("floor", 6), ("table", 2), ("wall", 3)), specular)
+        )
+        lights = "".join(_light_xml(li) for li in room.lights)
+    else:
+        textures = "".join(_material_xml(n, appearance.surfaces[n], assets, uniform=True) for n in names)
+        lights = "".join(_emitter_xml(e) for li in appearance.lights for e in emitters(li))
     if room.scene == "tabletop":
         tx, ty = rng.uniform(0.55, 0.8), rng.uniform(0.45, 0.6)
         body = (
@@ -126,34 +165,33 @@ def _room_xml(room: Room, rng: np.random.Generator, assets: dict[str, bytes]) ->
             for n, s, p in boards
         )
         body += '<geom name="floor" type="plane" size="6 6 0.1" pos="0 0 -0.8" material="floor"/>'
-    lights = "".join(
-        f'<light pos="{_fmt(li["pos"])}" dir="{_fmt(-li["pos"] / np.linalg.norm(li["pos"]))}" '
-        f'diffuse="{_fmt(li["diffuse"])}" specular="0.2 0.2 0.2" directional="{str(li["directional"]).lower()}" '
-        f'castshadow="{str(li["shadow"]).lower()}"/>'
-        for li in room.lights
-    )
     rot = camera_frame(room.eye, room.target)
     right, up = rot[:, 0], -rot[:, 1]
     camera = f'<camera name="cam" pos="{_fmt(room.eye)}" xyaxes="{_fmt(right)} {_fmt(up)}" fovy="{room.fovy:.4f}"/>'
     return textures, body + lights + camera
 
 
-def _object_xml(index: int, asset: ObjectAsset, assets: dict[str, bytes]) -> tuple[str, str]:
-    """Asset and body XML of pool slot `index`."""
+def _object_xml(index: int, asset: ObjectAsset, assets: dict[str, bytes], realistic: bool) -> tuple[str, str]:
+    """Asset and body XML of pool slot `index`; `realistic` gives a procedural object its realistic
+    finish (materials.object_material) in place of the plain label and gloss."""
     rng = np.random.default_rng(asset.texture_seed)
     name = f"obj{index}"
-    if asset.source == "procedural":
-        assets[f"{name}.png"] = encode_png(product_label(rng))
-    elif asset.texture_file is not None:
-        assets[f"{name}.png"] = asset.texture_file.read_bytes()
-    has_texture = f"{name}.png" in assets
+    label = product_label(rng) if asset.source == "procedural" else None
     cap = _fmt(np.append(rng.uniform(0.05, 0.95, 3), 1.0))
-    xml_assets = (
-        (f'<texture name="{name}" type="2d" file="{name}.png"/>' if has_texture else "")
-        + f'<material name="{name}" {"texture=" + chr(34) + name + chr(34) if has_texture else ""} '
-        f'specular="{rng.uniform(0.05, 0.5):.3f}" shininess="{rng.uniform(0.1, 0.8):.3f}"/>'
-        f'<material name="{name}_cap" rgba="{cap}"/>'
-    )
+    gloss = f'specular="{rng.uniform(0.05, 0.5):.3f}" shininess="{rng.uniform(0.1, 0.8):.3f}"'
+    if label is not None and realistic:
+        xml_assets = _material_xml(name, object_material(asset, label), assets, uniform=False)
+    else:
+        if label is not None:
+            assets[f"{name}.png"] = encode_png(label)
+        elif asset.texture_file is not None:
+            assets[f"{name}.png"] = asset.texture_file.read_bytes()
+        has_texture = f"{name}.png" in assets
+        xml_assets = (
+            (f'<texture name="{name}" type="2d" file="{name}.png"/>' if has_texture else "")
+            + f'<material name="{name}" {"texture=" + chr(34) + name + chr(34) if has_texture else ""} {gloss}/>'
+        )
+    xml_assets += f'<material name="{name}_cap" rgba="{cap}"/>'
     geoms = []
     for k, part in enumerate(asset.parts):
         material = f"{name}_cap" if part.finish == "cap" else name
@@ -174,34 +212,57 @@ def _object_xml(index: int, asset: ObjectAsset, assets: dict[str, bytes]) -> tup
     return xml_assets, body
 
 
-def _occluder_xml(rng: np.random.Generator) -> str:
-    """A forearm and hand stand-in: a mocap body that casts shadows but touches nothing."""
+def _occluder_xml(rng: np.random.Generator, assets: dict[str, bytes], appearance: Appearance | None) -> tuple[str, str]:
+    """Asset and body XML of a forearm and hand stand-in: a mocap body that casts shadows but
+    touches nothing. The realistic look dresses it in a fabric sleeve and a skin tone."""
     skin = _fmt(np.append(np.array([0.85, 0.65, 0.5]) * rng.uniform(0.5, 1.1), 1.0))
     sleeve = _fmt(np.append(rng.uniform(0.05, 0.8, 3), 1.0))
-    return (
+    radius = rng.uniform(0.035, 0.05)
+    if appearance is None:
+        xml_assets, sleeve_look, skin_look = "", f'rgba="{sleeve}"', f'rgba="{skin}"'
+    else:
+        skin_rgba = _fmt(np.append(appearance.skin, 1.0))
+        xml_assets = (_material_xml("sleeve", appearance.sleeve, assets, uniform=True)
+                      + f'<material name="skin" rgba="{skin_rgba}" specular="0.15" shininess="0.3"/>')
+        sleeve_look, skin_look = 'material="sleeve"', 'material="skin"'
+    return xml_assets, (
         f'<body name="occluder" mocap="true" pos="{_fmt(OCCLUDER_PARK)}">'
-        f'<geom type="capsule" size="{rng.uniform(0.035, 0.05):.3f} 0.2" pos="0 0 0.22" rgba="{sleeve}" contype="0" conaffinity="0"/>'
-        f'<geom type="box" size="0.045 0.02 0.075" pos="0 0 -0.04" rgba="{skin}" contype="0" conaffinity="0"/>'
+        f'<geom type="capsule" size="{radius:.3f} 0.2" pos="0 0 0.22" {sleeve_look} contype="0" conaffinity="0"/>'
+        f'<geom type="box" size="0.045 0.02 0.075" pos="0 0 -0.04" {skin_look} contype="0" conaffinity="0"/>'
         "</body>"
     )
 
 
-def build_model(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, width: int, height: int) -> mujoco.MjModel:
+def build_model(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, width: int, height: int,
+                appearance: Appearance | None = None) -> mujoco.MjModel:
     """Compile the sequence's world: room, occluder, and one parked body per object in `pool`;
-    its offscreen buffer holds both the `width` x `height` renders and the coarse visibility ones."""
+    its offscreen buffer holds both the `width` x `height` renders and the coarse visibility ones.
+    Without an `appearance` it has the plain look."""
     assets: dict[str, bytes] = {}
     buffer = f'offwidth="{max(width, 128)}" offheight="{max(height, visibility_height(width, height), 128)}"'
-    room_assets, room_body = _room_xml(room, np.random.default_rng(room.surface_seed), assets)
-    object_assets, object_bodies = zip(*(_object_xml(i, a, assets) for i, a in enumerate(pool))) if pool else ((), ())
+    room_assets, room_body = _room_xml(room, np.random.default_rng(room.surface_seed), assets, appearance)
+    realistic = appearance is not None
+    object_assets, object_bodies = (
+        zip(*(_object_xml(i, a, assets, realistic) for i, a in enumerate(pool))) if pool else ((), ())
+    )
+    occluder_assets, occluder_body = _occluder_xml(rng, assets, appearance)
+    shadow_extent = ""
+    if appearance is None:
+        visual = (f'<quality shadowsize="2048"/><headlight ambient="{_fmt([room.ambient] * 3)}" '
+                  'diffuse="0.2 0.2 0.2" specular="0 0 0"/>')
+    else:
+        visual = (f'<quality shadowsize="{SHADOW_MAP_SIZE}"/><headlight ambient="{_fmt(appearance.ambient)}" '
+                  f'diffuse="{_fmt([appearance.headlight] * 3)}" specular="0 0 0"/>')
+        shadow_extent = f' shadowscale="{SPOT_SHADOW_SCALE}" shadowclip="{DIRECTIONAL_SHADOW_CLIP}"'
     xml = (
         '<mujoco model="stow">'
         '<option timestep="0.002" cone="elliptic" impratio="5"/>'
         '<statistic extent="1" center="0 0 0"/>'  # fixes the clip planes; parked bodies would stretch them
-        f'<visual><quality shadowsize="2048"/><headlight ambient="{_fmt([room.ambient] * 3)}" diffuse="0.2 0.2 0.2" specular="0 0 0"/>'
-        f'<map znear="0.03" zfar="30"/><global {buffer}/></visual>'
+        f'<visual>{visual}'
+        f'<map znear="0.03" zfar="30"{shadow_extent}/><global {buffer}/></visual>'
         '<default><geom friction="0.9 0.02 0.002" condim="6" solref="0.004 1" solimp="0.95 0.99 0.001"/></default>'
-        f"<asset>{room_assets}{''.join(object_assets)}</asset>"
-        f"<worldbody>{room_body}{_occluder_xml(rng)}{''.join(object_bodies)}</worldbody>"
+        f"<asset>{room_assets}{occluder_assets}{''.join(object_assets)}</asset>"
+        f"<worldbody>{room_body}{occluder_body}{''.join(object_bodies)}</worldbody>"
         "</mujoco>"
     )
     return mujoco.MjModel.from_xml_string(xml, assets)
