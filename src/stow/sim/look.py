@@ -1,5 +1,5 @@
 """How the generated frames look. `plain` is stow's first look (flat saturated procedural surfaces,
-three lights, exact colours, simple depth noise), kept so that older datasets can be extended and
+one to three lights, exact colours, simple depth noise), kept so that older datasets can be extended and
 compared; `realistic` draws photographed and muted materials, room lighting, a colour camera's
 effects and a stereo depth sensor from the sequence's own look stream, which nothing else reads, so
 objects, physics, events and masks are the same under both looks.
