@@ -1,7 +1,6 @@
-# The CPU default: MobileNetV2 backbone, small transformer; trains on a laptop (about 0.7 s per
-# iteration on 2 cores, docs/benchmarks.md). The shipped weights came from this file after:
-#   stow generate --scene tabletop --split train --sequences 60 --seed 0 --out data/tabletop-train
-#   stow generate --scene tabletop --split test --sequences 12 --seed 0 --out data/tabletop-test
+# The CPU default: MobileNetV2 backbone, small transformer; trains on a laptop (docs/benchmarks.md).
+# benchmarks/shipped_recipe.sh trains the shipped weights with this file on 1,000 realistic
+# sequences; bfloat16 is used only where the CPU computes it natively (AMX, AVX-512 BF16).
 model:
   backbone: mobilenet_v2
   hidden_dim: 128
@@ -23,10 +22,12 @@ train:
   size: [320, 240]
   frames: 4
   batch_size: 1
-  iterations: 4000
+  iterations: 20000
   lr: 1.0e-4
-  warmup_iters: 100
-  lr_steps: [3500]
+  warmup_iters: 300
+  lr_steps: [18000]
   clip_grad_norm: 1.0
   checkpoint_every: 100
-  eval_every: 500
+  keep_every: 2000
+  eval_every: 2000
+  cpu_bfloat16: true

@@ -80,7 +80,7 @@ class TrainConfig:
     colour_jitter: float = 0.3
     rotation_degrees: float = 10.0
     amp: bool = True  # mixed precision where CUDA is present (float16 with loss scaling)
-    cpu_bfloat16: bool = False  # bfloat16 autocast on CPU: faster where the CPU has AMX, not bit-comparable with float32
+    cpu_bfloat16: bool = False  # bfloat16 autocast on CPUs that compute it natively (AMX, AVX-512 BF16); not bit-comparable with float32
     checkpoint_every: int = 200
     keep_every: int = 0  # also keep weights/NNNNNNN.safetensors every N iterations (0 = never): accuracy against steps
     eval_every: int = 1000

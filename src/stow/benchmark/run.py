@@ -76,7 +76,8 @@ def describe_data(root: Path) -> dict:
     if record.exists():
         c = json.loads(record.read_text())["config"]
         info["command"] = (f"stow generate --scene {c['scene']} --split {c['split']} --sequences {c['sequences']} "
-                           f"--frames {c['frames']} --size {c['width']}x{c['height']} --seed {c['seed']} --out {root}")
+                           f"--frames {c['frames']} --size {c['width']}x{c['height']} --seed {c['seed']} "
+                           f"--look {c.get('look', 'plain')} --out {root}")  # records from before looks are plain
     return info
 
 

@@ -104,6 +104,11 @@ def _distributed() -> tuple[int, int, torch.device]:
     return rank, world, torch.device("cpu")
 
 
+def cpu_has_bfloat16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AMX or AVX-512 BF16); elsewhere it is emulated, and slower."""
+    return any(getattr(torch.cpu, probe, lambda: False)() for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
+
+
 def _to(targets: list, device: torch.device) -> list:
     return [[{k: v.to(device) for k, v in frame.items()} for frame in seq] for seq in targets]
 
@@ -233,8 +238,9 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: lr_factor(it, cfg.train))
     use_amp = cfg.train.amp and device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+    use_bfloat16 = cfg.train.cpu_bfloat16 and device.type == "cpu" and cpu_has_bfloat16()
     autocast = dict(device_type=device.type, dtype=torch.float16 if use_amp else torch.bfloat16,
-                    enabled=use_amp or (cfg.train.cpu_bfloat16 and device.type == "cpu"))
+                    enabled=use_amp or use_bfloat16)
     done = load_checkpoint(run, step, optimizer, scheduler, scaler) if resume and saved is not None else 0
 
     data = SequenceDataset(cfg.train.data, cfg.train.frames, cfg.train.size, augment=True,

@@ -1,0 +1,186 @@
+"""What limits accuracy: video AP50 on one fixed held-out set against the number of training
+sequences, the number of steps, RGB against RGB-D, and the realistic look against the plain one.
+
+Every arm is the CPU default config (`configs/cpu-SCENE.yaml`) trained from ImageNet for the same
+number of steps at a constant learning rate, differing only in its data or input. The 1,000-sequence
+arms are the shipped recipe's own long runs (benchmarks/shipped_recipe.sh), read at that step from
+the weights they keep every 2,000 iterations (their learning rate drops only at 90% of the run);
+those kept weights also give accuracy against steps. Datasets are generated here when missing
+(deterministic, resumable), runs resume where they stopped, and each weights file is scored once
+(the figures are stored beside it), so the study runs a few arms at a time, across sessions:
+
+    python benchmarks/data_study.py --scene tabletop --arms size-60 size-250 plain-250
+    python benchmarks/data_study.py --scene tabletop --arms --report docs/study-tabletop.md   # table and plot
+
+Tracking and scoring use `stow track`'s tracker and `stow eval`'s metrics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+FRAMES = {"tabletop": 15, "shelf": 5}
+STUDY_ITERATIONS = 4000
+
+
+@dataclass(frozen=True)
+class Dataset:
+    split: str
+    sequences: int
+    seed: int  # the test seed (100) is never used for training data
+    look: str = "realistic"
+
+
+DATASETS = {
+    "train": Dataset("train", 1000, 0),
+    "train-plain": Dataset("train", 250, 0, look="plain"),
+    "test": Dataset("test", 50, 100),
+}
+
+
+@dataclass(frozen=True)
+class Arm:
+    name: str
+    what: str
+    data: str = "train"  # key of DATASETS
+    overrides: tuple[str, ...] = ()
+    shipped_run: str = ""  # read from this long run of the shipped recipe instead of training
+
+
+ARMS = [
+    Arm("size-60", "60 sequences", overrides=("train.sequences=60",)),
+    Arm("size-250", "250 sequences", overrides=("train.sequences=250",)),
+    Arm("plain-250", "250 sequences, plain look", data="train-plain"),
+    Arm("size-1000", "1,000 sequences", shipped_run="rgb"),
+    Arm("rgbd-1000", "1,000 sequences, RGB-D", shipped_run="rgbd"),
+]
+
+
+def dataset_folder(root: Path, scene: str, key: str) -> Path:
+    d = DATASETS[key]
+    return root / f"{scene}-{d.split}-{d.look}-seed{d.seed}-{d.sequences}"
+
+
+def ensure_dataset(root: Path, scene: str, key: str, workers: int) -> Path:
+    from stow.sim.generate import GenerateConfig, generate
+
+    d, out = DATASETS[key], dataset_folder(root, scene, key)
+    if not (out / "annotations.json").is_file():
+        generate(GenerateConfig(scene=scene, split=d.split, sequences=d.sequences, frames=FRAMES[scene], seed=d.seed,
+                                look=d.look), out, workers=workers)
+    return out
+
+
+def score(weights: Path, test: Path) -> dict:
+    """Video AP figures and image AP of `weights` on the test set, stored beside the weights."""
+    from stow.data import ytvis
+    from stow.eval.evaluate import evaluate
+    from stow.track.run import load_tracker, read_video, results_entries
+
+    stored = weights.with_suffix(".scores.json")
+    if stored.is_file() and stored.stat().st_mtime >= weights.stat().st_mtime:
+        return json.loads(stored.read_text())
+    tracker = load_tracker(weights)
+    gt = ytvis.load(test / "annotations.json")
+    results = []
+    for video in gt["videos"]:
+        images, depths = read_video(test, video, tracker.model.cfg.in_channels)
+        results += results_entries(tracker.track(images, depths), video["id"])
+    metrics = evaluate(gt, results)
+    figures = {"AP50": metrics["video"]["AP50"], "AP": metrics["video"]["AP"], "image AP": metrics["image"]["AP"]}
+    ytvis.write_json_atomic(stored, figures)
+    return figures
+
+
+def arm_weights(arm: Arm, args: argparse.Namespace) -> Path | None:
+    """The arm's weights after STUDY_ITERATIONS steps: trained here, or kept by a shipped-recipe run
+    (None while that run has not got so far)."""
+    from stow.config import load_config
+    from stow.train.loop import checkpoint_iteration, train
+
+    if arm.shipped_run:
+        kept = args.runs / "shipped" / f"{args.scene}-{arm.shipped_run}" / "weights" / f"{STUDY_ITERATIONS:07d}.safetensors"
+        return kept if kept.is_file() else None
+    run = args.runs / "study" / args.scene / arm.name
+    if not (run / "weights.safetensors").is_file():
+        data = ensure_dataset(args.data_root, args.scene, arm.data, args.workers)
+        overrides = [f"train.data={data}", "train.val_data=null", f"train.out={run}",
+                     f"train.iterations={STUDY_ITERATIONS}", f"train.lr_steps=[{10 * STUDY_ITERATIONS}]", *arm.overrides]
+        train(load_config(f"configs/cpu-{args.scene}.yaml", overrides), resume=checkpoint_iteration(run) is not None)
+    return run / "weights.safetensors"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scene", choices=["tabletop", "shelf"], default="tabletop")
+    parser.add_argument("--arms", nargs="*", default=[a.name for a in ARMS], help=f"of {[a.name for a in ARMS]}")
+    parser.add_argument("--runs", type=Path, default=Path.home() / "stow-runs")
+    parser.add_argument("--data-root", type=Path, default=Path.home() / "stow-data")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--report", type=Path, help="write the stored figures as a markdown table and a plot beside it")
+    args = parser.parse_args()
+    args.runs, args.data_root = args.runs.expanduser(), args.data_root.expanduser()
+    by_name = {a.name: a for a in ARMS}
+    unknown = [a for a in args.arms if a not in by_name]
+    if unknown:
+        raise SystemExit(f"unknown arms {unknown}; choose from {list(by_name)}")
+    test = ensure_dataset(args.data_root, args.scene, "test", args.workers)
+    for name in args.arms:
+        weights = arm_weights(by_name[name], args)
+        print(name, score(weights, test) if weights else f"not yet: its shipped-recipe run has not reached "
+                                                          f"{STUDY_ITERATIONS} iterations", flush=True)
+    steps = sorted((args.runs / "shipped" / f"{args.scene}-rgb" / "weights").glob("*.safetensors"))
+    scored_steps = {int(weights.stem): score(weights, test) for weights in steps}
+    for iteration, figures in scored_steps.items():
+        print("steps", iteration, figures, flush=True)
+    if args.report:
+        stored = {a.name: arm_scores(a, args) for a in ARMS}
+        write_report(args.report, args.scene, stored, scored_steps)
+
+
+def arm_scores(arm: Arm, args: argparse.Namespace) -> dict | None:
+    """An arm's stored figures, without training or scoring anything."""
+    if arm.shipped_run:
+        weights = args.runs / "shipped" / f"{args.scene}-{arm.shipped_run}" / "weights" / f"{STUDY_ITERATIONS:07d}.safetensors"
+    else:
+        weights = args.runs / "study" / args.scene / arm.name / "weights.safetensors"
+    stored = weights.with_suffix(".scores.json")
+    return json.loads(stored.read_text()) if stored.is_file() else None
+
+
+def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: dict[int, dict]) -> None:
+    """A markdown table of every arm and of the long run's kept weights, and a plot of both."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def cells(figures):
+        return " | ".join(f"{100 * figures[k]:.1f}" if figures else "not run yet" for k in ("AP50", "AP", "image AP"))
+
+    lines = [f"| arm ({STUDY_ITERATIONS} steps) | data | video AP50 | video AP | image AP |", "|---|---|---|---|---|"]
+    lines += [f"| {a.name} | {a.what} | {cells(arms[a.name])} |" for a in ARMS]
+    lines += ["", "| steps (1,000 sequences, RGB) | video AP50 | video AP | image AP |", "|---|---|---|---|"]
+    lines += [f"| {iteration} | {cells(figures)} |" for iteration, figures in sorted(steps.items())]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    figure, (by_size, by_steps) = plt.subplots(1, 2, figsize=(9, 3.4))
+    sizes = [(int(n.split("-")[1]), arms[n]) for n in ("size-60", "size-250", "size-1000") if arms[n]]
+    by_size.plot([n for n, _ in sizes], [100 * f["AP50"] for _, f in sizes], "o-", label="RGB, realistic look")
+    for name, marker, label in (("plain-250", "s", "plain look"), ("rgbd-1000", "^", "RGB-D")):
+        if arms[name]:
+            by_size.plot([int(name.split("-")[1])], [100 * arms[name]["AP50"]], marker, label=label)
+    by_size.set(xscale="log", xlabel="training sequences", ylabel="video AP50 (%)", title=f"{STUDY_ITERATIONS} steps")
+    by_size.legend(fontsize=8)
+    by_steps.plot(sorted(steps), [100 * steps[i]["AP50"] for i in sorted(steps)], "o-")
+    by_steps.set(xlabel="training steps", ylabel="video AP50 (%)", title="1,000 sequences, RGB")
+    figure.suptitle(f"{scene}: video AP50 on 50 held-out sequences")
+    figure.tight_layout()
+    figure.savefig(path.with_suffix(".png"), dpi=120)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The recipe of stow's shipped CPU weights, on a 2-core CPU: the scene's realistic training data
+# and held-out test set (both resumable), then a long training run of configs/cpu-SCENE.yaml from
+# ImageNet (resumable), then its scores on the held-out set.
+# Rerun the same command after an interruption: finished data is kept and training continues
+# from its newest checkpoint (one every 100 iterations).
+#
+#   benchmarks/shipped_recipe.sh tabletop rgb     # or: tabletop rgbd | shelf rgb | shelf rgbd
+#
+# Environment: STOW_DATA (default ~/stow-data), STOW_RUNS (default ~/stow-runs), STOW_WORKERS
+# (generation processes, default 2), STOW_ITERATIONS (default 20000 tabletop, 12000 shelf),
+# STOW_THREADS (torch threads for training, default 1: one core trains, the other stays free for
+# generation or a second run, and no thread waits on a busy core).
+set -euo pipefail
+scene=${1:?usage: shipped_recipe.sh tabletop|shelf rgb|rgbd}
+modality=${2:?usage: shipped_recipe.sh tabletop|shelf rgb|rgbd}
+case $scene in tabletop) frames=15 ;; shelf) frames=5 ;; *) echo "scene must be tabletop or shelf" >&2; exit 2 ;; esac
+case $modality in rgb) channels=3 ;; rgbd) channels=4 ;; *) echo "modality must be rgb or rgbd" >&2; exit 2 ;; esac
+data=${STOW_DATA:-$HOME/stow-data}
+runs=${STOW_RUNS:-$HOME/stow-runs}
+workers=${STOW_WORKERS:-2}
+if [ "$scene" = tabletop ]; then iterations=${STOW_ITERATIONS:-20000}; else iterations=${STOW_ITERATIONS:-12000}; fi
+here=$(cd "$(dirname "$0")/.." && pwd)
+
+train_data=$data/$scene-train-realistic-seed0-1000
+test_data=$data/$scene-test-realistic-seed100-50
+stow generate --scene "$scene" --split test --sequences 50 --frames $frames --size 320x240 --seed 100 \
+  --out "$test_data" --workers "$workers"
+stow generate --scene "$scene" --split train --sequences 1000 --frames $frames --size 320x240 --seed 0 \
+  --out "$train_data" --workers "$workers"
+
+run=$runs/shipped/$scene-$modality
+OMP_NUM_THREADS=${STOW_THREADS:-1} stow train --config "$here/configs/cpu-$scene.yaml" --resume \
+  train.data="$train_data" train.val_data="$test_data" train.out="$run" \
+  model.in_channels=$channels train.iterations="$iterations" train.lr_steps="[$((iterations * 9 / 10))]"
+
+python "$here/benchmarks/evaluate_weights.py" --weights "$run/weights.safetensors" --data "$test_data" \
+  --sheet "$run/tracked.png" | tee "$run/scores.txt"
