@@ -2,12 +2,16 @@
 backward, optimiser), and the loss terms it logs, for this source tree and optionally others.
 
 Each repeat runs `train()` in a fresh subprocess per tree, interleaved (tree A, tree B, tree A, ...),
-so a comparison sees the same machine load; the first `--warmup` iterations are not timed. With
+so a comparison sees the same machine load; the first `--warmup` iterations are not timed. Each tree
+trains with its own copy of `--config` (the path is read relative to the tree's checkout). With
 `--compare SRC`, the losses logged by the two trees at the same seed are compared term by term:
 a speed-up that keeps the maths must give the same numbers up to float rounding.
 
     python benchmarks/train_speed.py [--config configs/cpu-tabletop.yaml] [--iterations 40] [--repeats 3]
-        [--compare /path/to/old/checkout/src] [--data DIR] [key=value ...]
+        [--compare /path/to/old/checkout/src] [--this key=value] [--data DIR] [key=value ...]
+
+Positional overrides apply to every tree, `--this` ones to this tree only (e.g. a key the other
+tree does not have).
 """
 
 from __future__ import annotations
@@ -44,8 +48,10 @@ def worker(args: argparse.Namespace) -> None:
 
 def run_tree(src: Path, args: argparse.Namespace, data: Path, tmp: Path) -> dict:
     env = {**os.environ, "PYTHONPATH": str(src)}
+    overrides = args.overrides + (args.this if src == HERE_SRC else [])
     command = [sys.executable, __file__, "--worker", "--out", str(tmp / "run"), "--data", str(data), "--config",
-               args.config, "--iterations", str(args.iterations), "--warmup", str(args.warmup), *args.overrides]
+               str(src.parent / args.config), "--iterations", str(args.iterations), "--warmup", str(args.warmup),
+               *overrides]
     subprocess.run(["rm", "-rf", str(tmp / "run")], check=True)
     done = subprocess.run(command, env=env, capture_output=True, text=True)
     if done.returncode:
@@ -72,6 +78,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--compare", type=Path, help="another tree's src folder (e.g. a worktree of an older commit)")
+    parser.add_argument("--this", action="append", default=[], metavar="KEY=VALUE", help="an override for this tree only (repeatable)")
     parser.add_argument("--data", type=Path, help="training data (default: 8 fresh tabletop sequences)")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
@@ -93,8 +100,11 @@ def main() -> None:
         for _ in range(args.repeats):
             for tree in trees:
                 results[tree].append(run_tree(tree, args, data, tmp))
-    print(f"# {args.config} {' '.join(args.overrides)}; {args.iterations - args.warmup} timed iterations, "
-          f"median of {args.repeats} runs")
+    import torch
+
+    print(f"# {args.config} {' '.join(args.overrides)} (this tree also: {' '.join(args.this) or 'nothing'}); "
+          f"{args.iterations - args.warmup} timed iterations, median of {args.repeats} runs; "
+          f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     print("| source | s / iteration (median) | it/s | runs (s / iteration) |")
     print("|---|---|---|---|")
     for tree, runs in results.items():

@@ -39,6 +39,16 @@ def tabletop_dir(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def plain_tabletop_dir(tmp_path_factory) -> Path:
+    """tabletop_dir's sequences in the plain look: at the tiny test size the realistic look's noise and
+    blur leave too little signal for the tracking terms to fall within a short test run."""
+    out = tmp_path_factory.mktemp("tabletop-plain")
+    generate(GenerateConfig(scene="tabletop", split="train", sequences=2, frames=6, seed=3, look="plain", **TINY), out,
+             progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
 def shelf_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("shelf")
     generate(GenerateConfig(scene="shelf", split="test", sequences=2, frames=4, seed=3, **TINY), out, progress=False)

@@ -29,11 +29,11 @@ def _rows(path):
         return list(csv.DictReader(f))
 
 
-def test_short_run_lowers_every_loss_term(tabletop_dir, tmp_path):
+def test_short_run_lowers_every_loss_term(plain_tabletop_dir, tmp_path):
     cfg = load_config(None, TINY_MODEL + [
-        f"train.data={tabletop_dir}", f"train.out={tmp_path}", "train.iterations=80", "train.lr=1e-3",
+        f"train.data={plain_tabletop_dir}", f"train.out={tmp_path}", "train.iterations=80", "train.lr=1e-3",
         "train.warmup_iters=5", "train.lr_steps=[1000]", "train.clip_grad_norm=1.0", "train.colour_jitter=0",
-        "train.rotation_degrees=0", "train.checkpoint_every=1000", f"train.val_data={tabletop_dir}", "train.eval_every=40",
+        "train.rotation_degrees=0", "train.checkpoint_every=1000", f"train.val_data={plain_tabletop_dir}", "train.eval_every=40",
     ])
     weights = train(cfg, progress=False)
     rows = _rows(tmp_path / "log.csv")
