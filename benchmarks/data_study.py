@@ -5,12 +5,13 @@ Every arm is the CPU default config (`configs/cpu-SCENE.yaml`) trained from Imag
 number of steps at a constant learning rate, differing only in its data or input. The 1,000-sequence
 arms are the shipped recipe's own long runs (benchmarks/shipped_recipe.sh), read at that step from
 the weights they keep every 2,000 iterations (their learning rate drops only at 90% of the run);
-those kept weights also give accuracy against steps. Datasets are generated here when missing
-(deterministic, resumable), runs resume where they stopped, and each weights file is scored once
-(the figures are stored beside it), so the study runs a few arms at a time, across sessions:
+those kept weights also give accuracy against steps. The 1,000-sequence training set and the test
+set are the recipe's (run it first); the plain-look set is generated here when missing. Runs resume
+where they stopped, and each weights file is scored once (the figures are stored beside it), so the
+study runs a few arms at a time, across sessions:
 
     python benchmarks/data_study.py --scene tabletop --arms size-60 size-250 plain-250
-    python benchmarks/data_study.py --scene tabletop --arms --report docs/study-tabletop.md   # table and plot
+    python benchmarks/data_study.py --scene tabletop --report docs/study-tabletop.md   # stored figures only
 
 Tracking and scoring use `stow track`'s tracker and `stow eval`'s metrics.
 """
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 FRAMES = {"tabletop": 15, "shelf": 5}
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 STUDY_ITERATIONS = 4000
 
 
@@ -39,6 +41,7 @@ DATASETS = {
     "train-plain": Dataset("train", 250, 0, look="plain"),
     "test": Dataset("test", 50, 100),
 }
+MADE_BY_RECIPE = ("train", "test")  # benchmarks/shipped_recipe.sh writes these; two writers would race
 
 
 @dataclass(frozen=True)
@@ -68,9 +71,12 @@ def ensure_dataset(root: Path, scene: str, key: str, workers: int) -> Path:
     from stow.sim.generate import GenerateConfig, generate
 
     d, out = DATASETS[key], dataset_folder(root, scene, key)
-    if not (out / "annotations.json").is_file():
-        generate(GenerateConfig(scene=scene, split=d.split, sequences=d.sequences, frames=FRAMES[scene], seed=d.seed,
-                                look=d.look), out, workers=workers)
+    if (out / "annotations.json").is_file():
+        return out
+    if key in MADE_BY_RECIPE:
+        raise SystemExit(f"{out} is not complete: run benchmarks/shipped_recipe.sh {scene} rgb first (it makes it)")
+    generate(GenerateConfig(scene=scene, split=d.split, sequences=d.sequences, frames=FRAMES[scene], seed=d.seed,
+                            look=d.look), out, workers=workers)
     return out
 
 
@@ -78,48 +84,58 @@ def score(weights: Path, test: Path) -> dict:
     """Video AP figures and image AP of `weights` on the test set, stored beside the weights."""
     from stow.data import ytvis
     from stow.eval.evaluate import evaluate
-    from stow.track.run import load_tracker, read_video, results_entries
+    from stow.track.run import load_tracker, track_dataset
 
     stored = weights.with_suffix(".scores.json")
     if stored.is_file() and stored.stat().st_mtime >= weights.stat().st_mtime:
         return json.loads(stored.read_text())
-    tracker = load_tracker(weights)
-    gt = ytvis.load(test / "annotations.json")
-    results = []
-    for video in gt["videos"]:
-        images, depths = read_video(test, video, tracker.model.cfg.in_channels)
-        results += results_entries(tracker.track(images, depths), video["id"])
-    metrics = evaluate(gt, results)
+    results = track_dataset(load_tracker(weights), test, weights.with_suffix(".tracked"), progress=False)
+    metrics = evaluate(test / "annotations.json", results)
     figures = {"AP50": metrics["video"]["AP50"], "AP": metrics["video"]["AP"], "image AP": metrics["image"]["AP"]}
     ytvis.write_json_atomic(stored, figures)
     return figures
 
 
+def arm_path(arm: Arm, args: argparse.Namespace) -> Path:
+    """Where an arm's weights after STUDY_ITERATIONS steps are (or will be)."""
+    if arm.shipped_run:
+        run = args.runs / "shipped" / f"{args.scene}-{arm.shipped_run}"
+        return run / "weights" / f"{STUDY_ITERATIONS:07d}.safetensors"
+    return args.runs / "study" / args.scene / arm.name / "weights.safetensors"
+
+
 def arm_weights(arm: Arm, args: argparse.Namespace) -> Path | None:
     """The arm's weights after STUDY_ITERATIONS steps: trained here, or kept by a shipped-recipe run
     (None while that run has not got so far)."""
+    import yaml
+
     from stow.config import load_config
     from stow.train.loop import checkpoint_iteration, train
 
+    weights = arm_path(arm, args)
     if arm.shipped_run:
-        kept = args.runs / "shipped" / f"{args.scene}-{arm.shipped_run}" / "weights" / f"{STUDY_ITERATIONS:07d}.safetensors"
-        return kept if kept.is_file() else None
-    run = args.runs / "study" / args.scene / arm.name
-    if not (run / "weights.safetensors").is_file():
+        recorded = weights.parents[1] / "config.yaml"
+        if recorded.is_file() and min(yaml.safe_load(recorded.read_text())["train"]["lr_steps"]) < STUDY_ITERATIONS:
+            raise SystemExit(f"{recorded}: its learning rate drops before {STUDY_ITERATIONS} iterations, unlike the "
+                             "other arms'; give the recipe more iterations")
+        return weights if weights.is_file() else None
+    if not weights.is_file():
+        run = weights.parent
         data = ensure_dataset(args.data_root, args.scene, arm.data, args.workers)
         overrides = [f"train.data={data}", "train.val_data=null", f"train.out={run}",
                      f"train.iterations={STUDY_ITERATIONS}", f"train.lr_steps=[{10 * STUDY_ITERATIONS}]", *arm.overrides]
-        train(load_config(f"configs/cpu-{args.scene}.yaml", overrides), resume=checkpoint_iteration(run) is not None)
-    return run / "weights.safetensors"
+        train(load_config(CONFIGS / f"cpu-{args.scene}.yaml", overrides), resume=checkpoint_iteration(run) is not None)
+    return weights
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", choices=["tabletop", "shelf"], default="tabletop")
-    parser.add_argument("--arms", nargs="*", default=[a.name for a in ARMS], help=f"of {[a.name for a in ARMS]}")
+    parser.add_argument("--arms", nargs="*", default=[], help=f"of {[a.name for a in ARMS]}")
     parser.add_argument("--runs", type=Path, default=Path.home() / "stow-runs")
     parser.add_argument("--data-root", type=Path, default=Path.home() / "stow-data")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--steps", action="store_true", help="also score the weights the RGB recipe run keeps")
     parser.add_argument("--report", type=Path, help="write the stored figures as a markdown table and a plot beside it")
     args = parser.parse_args()
     args.runs, args.data_root = args.runs.expanduser(), args.data_root.expanduser()
@@ -127,28 +143,28 @@ def main() -> None:
     unknown = [a for a in args.arms if a not in by_name]
     if unknown:
         raise SystemExit(f"unknown arms {unknown}; choose from {list(by_name)}")
-    test = ensure_dataset(args.data_root, args.scene, "test", args.workers)
+    if args.arms or args.steps:
+        test = ensure_dataset(args.data_root, args.scene, "test", args.workers)
     for name in args.arms:
         weights = arm_weights(by_name[name], args)
         print(name, score(weights, test) if weights else f"not yet: its shipped-recipe run has not reached "
                                                           f"{STUDY_ITERATIONS} iterations", flush=True)
-    steps = sorted((args.runs / "shipped" / f"{args.scene}-rgb" / "weights").glob("*.safetensors"))
-    scored_steps = {int(weights.stem): score(weights, test) for weights in steps}
-    for iteration, figures in scored_steps.items():
-        print("steps", iteration, figures, flush=True)
+    if args.steps:
+        for weights in sorted((args.runs / "shipped" / f"{args.scene}-rgb" / "weights").glob("*.safetensors")):
+            print("steps", int(weights.stem), score(weights, test), flush=True)
     if args.report:
-        stored = {a.name: arm_scores(a, args) for a in ARMS}
-        write_report(args.report, args.scene, stored, scored_steps)
+        write_report(args.report, args.scene, {a.name: stored_scores(arm_path(a, args)) for a in ARMS},
+                     steps_scores(args))
 
 
-def arm_scores(arm: Arm, args: argparse.Namespace) -> dict | None:
-    """An arm's stored figures, without training or scoring anything."""
-    if arm.shipped_run:
-        weights = args.runs / "shipped" / f"{args.scene}-{arm.shipped_run}" / "weights" / f"{STUDY_ITERATIONS:07d}.safetensors"
-    else:
-        weights = args.runs / "study" / args.scene / arm.name / "weights.safetensors"
+def stored_scores(weights: Path) -> dict | None:
     stored = weights.with_suffix(".scores.json")
     return json.loads(stored.read_text()) if stored.is_file() else None
+
+
+def steps_scores(args: argparse.Namespace) -> dict[int, dict]:
+    kept = sorted((args.runs / "shipped" / f"{args.scene}-rgb" / "weights").glob("*.safetensors"))
+    return {int(w.stem): stored_scores(w) for w in kept if stored_scores(w)}
 
 
 def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: dict[int, dict]) -> None:

@@ -38,12 +38,13 @@ def worker(args: argparse.Namespace) -> None:
     overrides = [f"train.data={args.data}", "train.val_data=null", f"train.out={out}",
                  f"train.iterations={args.iterations}", "train.log_every=1", f"train.checkpoint_every={10**9}",
                  *args.overrides]
-    train(load_config(args.config, overrides), progress=False)
+    cfg = load_config(args.config, overrides)
+    train(cfg, progress=False)
     with open(out / "log.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     seconds = {int(r["iteration"]): float(r["seconds"]) for r in rows}
     timed = (seconds[args.iterations] - seconds[args.warmup]) / (args.iterations - args.warmup)
-    print(json.dumps({"seconds_per_iteration": timed, "log": rows}))
+    print(json.dumps({"seconds_per_iteration": timed, "log": rows, "config": cfg.to_dict()}))
 
 
 def run_tree(src: Path, args: argparse.Namespace, data: Path, tmp: Path) -> dict:
@@ -69,6 +70,19 @@ def largest_difference(a: list[dict], b: list[dict]) -> tuple[float, str]:
             if difference > worst:
                 worst, name = difference, f"{key} at iteration {row_a['iteration']}"
     return worst, name
+
+
+def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Keys whose values differ between two resolved configs (keys only one has included)."""
+    keys = sorted(a.keys() | b.keys())
+    out = []
+    for key in keys:
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += config_differences(x, y, f"{prefix}{key}.")
+        elif x != y and key != "out":
+            out.append(f"{prefix}{key}: {x} / {y}")
+    return out
 
 
 def main() -> None:
@@ -112,6 +126,8 @@ def main() -> None:
         median = statistics.median(times)
         print(f"| {tree} | {median:.3f} | {1 / median:.2f} | {', '.join(f'{t:.3f}' for t in times)} |")
     if args.compare:
+        differences = config_differences(results[trees[0]][0]["config"], results[trees[1]][0]["config"])
+        print(f"resolved configs differ in: {'; '.join(differences) or 'nothing'}")
         worst, where = largest_difference(results[trees[0]][0]["log"], results[trees[1]][0]["log"])
         print(f"largest relative difference of a logged loss term between the trees: {worst:.2e} ({where})")
 

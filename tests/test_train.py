@@ -51,11 +51,26 @@ def test_a_run_can_use_the_first_sequences_only_and_keep_weights_along_the_way(t
     from stow.data.dataset import SequenceDataset
 
     assert len(SequenceDataset(tabletop_dir, 3, (64, 48), max_videos=1)) == 1
+    with pytest.raises(ValueError, match="holds 2 videos, fewer than the 3 asked for"):
+        SequenceDataset(tabletop_dir, 3, (64, 48), max_videos=3)
     cfg = load_config(None, TINY_MODEL + [f"train.data={tabletop_dir}", f"train.out={tmp_path}", "train.iterations=4",
                                           "train.sequences=1", "train.keep_every=2", "train.checkpoint_every=1000"])
     train(cfg, progress=False)
     assert sorted(p.name for p in (tmp_path / "weights").iterdir()) == ["0000002.safetensors", "0000004.safetensors"]
     assert load_model(tmp_path / "weights" / "0000002.safetensors").cfg.hidden_dim == 32
+
+
+def test_cpu_bfloat16_trains_close_to_float32_but_not_bit_for_bit(plain_tabletop_dir, tmp_path, monkeypatch):
+    import stow.train.loop as loop
+
+    monkeypatch.setattr(loop, "cpu_has_bfloat16", lambda: True)  # emulated where the CPU lacks it: slower, same maths
+    first = {}
+    for bfloat16 in (False, True):
+        out = tmp_path / str(bfloat16)
+        train(load_config(None, TINY_MODEL + [f"train.data={plain_tabletop_dir}", f"train.out={out}", "train.iterations=2",
+                                              f"train.cpu_bfloat16={str(bfloat16).lower()}"]), progress=False)
+        first[bfloat16] = float(_rows(out / "log.csv")[0]["total"])
+    assert first[True] != first[False] and first[True] == pytest.approx(first[False], rel=0.02)
 
 
 def test_lr_schedule_warms_up_then_steps():

@@ -54,6 +54,8 @@ class SequenceDataset(torch.utils.data.Dataset):
         if not path.is_file():
             raise FileNotFoundError(f"{path} not found: is {self.root} a dataset folder?")
         data = ytvis.load(path)
+        if max_videos > len(data["videos"]):
+            raise ValueError(f"{path} holds {len(data['videos'])} videos, fewer than the {max_videos} asked for")
         self.videos = data["videos"][:max_videos] if max_videos > 0 else data["videos"]
         if not self.videos:
             raise ValueError(f"{path} holds no videos")

@@ -57,9 +57,10 @@ class FrozenBatchNorm2d(nn.Module):
 def conv_norm(conv: nn.Conv2d, norm: FrozenBatchNorm2d, x: Tensor) -> Tensor:
     """norm(conv(x)) as one convolution: the frozen affine folds into the kernel and a bias, which
     saves two passes over the activation map in the forward and two in the backward."""
+    assert conv.bias is None and conv.padding_mode == "zeros", "only bias-free, zero-padded convolutions fold"
     scale, shift = norm.scale_shift()
-    weight = conv.weight * scale.to(conv.weight.dtype)[:, None, None, None]
-    return F.conv2d(x, weight, shift.to(conv.weight.dtype), conv.stride, conv.padding, conv.dilation, conv.groups)
+    return F.conv2d(x, conv.weight * scale[:, None, None, None], shift, conv.stride, conv.padding, conv.dilation,
+                    conv.groups)
 
 
 class ConvNormReLU6(nn.Sequential):
@@ -214,13 +215,18 @@ def read_state_dict(path: str | Path) -> dict[str, Tensor]:
     return state
 
 
+def widen_first_conv(state: dict[str, Tensor], key: str, in_channels: int) -> None:
+    """An RGB first-conv kernel in `state` gets a zero depth channel when the network takes RGB-D,
+    so that depth starts with no say and the RGB features are kept."""
+    weight = state.get(key)
+    if weight is not None and weight.shape[1] == 3 and in_channels == 4:
+        state[key] = torch.cat([weight, weight.new_zeros(weight.shape[0], 1, *weight.shape[2:])], dim=1)
+
+
 def load_backbone_weights(net: MobileNetV2 | ResNet50, path: str | Path) -> None:
     """Strict load of a torchvision file minus its classifier; a 3-channel first conv gets a zero depth channel."""
     state = {k: v for k, v in read_state_dict(path).items() if not k.startswith(net.head_prefix)}
-    first = net.get_parameter(net.first_conv)
-    weight = state.get(net.first_conv)
-    if weight is not None and weight.shape[1] == 3 and first.shape[1] == 4:
-        state[net.first_conv] = torch.cat([weight, weight.new_zeros(weight.shape[0], 1, *weight.shape[2:])], dim=1)
+    widen_first_conv(state, net.first_conv, net.get_parameter(net.first_conv).shape[1])
     net.load_state_dict(state, strict=True)
 
 

@@ -28,6 +28,7 @@ from stow.data import ytvis
 from stow.data.dataset import SequenceDataset, collate
 from stow.fileio import atomic_write, atomic_write_text
 from stow.model import build_model
+from stow.model.backbone import widen_first_conv
 from stow.model.stow import SegmentationNetwork
 from stow.train.losses import STOWCriterion
 from stow.train.video_losses import VideoCriterion, VITACriterion
@@ -72,9 +73,7 @@ def load_encoder(model: SegmentationNetwork, path: str | Path) -> None:
     the depth channel of the first convolution starts at zero, as from ImageNet."""
     tensors = load_file(str(path))
     own = {k: v for k, v in model.state_dict().items() if k.startswith(ENCODER_PREFIXES)}
-    first = "backbone." + model.backbone.first_conv
-    if first in tensors and tensors[first].shape[1] == 3 and own[first].shape[1] == 4:
-        tensors[first] = torch.cat([tensors[first], tensors[first].new_zeros(tensors[first][:, :1].shape)], dim=1)
+    widen_first_conv(tensors, "backbone." + model.backbone.first_conv, model.cfg.in_channels)
     misfit = [k for k, v in own.items() if k not in tensors or tensors[k].shape != v.shape]
     if misfit:
         raise ValueError(f"{path} does not hold this config's encoder ({len(misfit)} of {len(own)} tensors missing "

@@ -108,8 +108,8 @@ class STOWCriterion(SetCriterion):
         super().__init__(cfg, matcher)
         self.logit_scale = nn.Parameter(torch.tensor(float(cfg.logit_scale_init)))
 
-    def weights(self) -> dict[str, float]:
-        return {**super().weights(), "contrastive": self.cfg.contrastive_weight, "softmax": self.cfg.softmax_weight}
+    def term_weights(self) -> dict[str, float]:
+        return {**super().term_weights(), "contrastive": self.cfg.contrastive_weight, "softmax": self.cfg.softmax_weight}
 
     def prepare(self, targets: list[list[dict]], final: dict) -> list[list[FrameTarget]]:
         """Ground truth on the outputs' device as float masks (cast once for every layer's sampling),

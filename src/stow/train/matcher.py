@@ -7,6 +7,7 @@ import torch
 import torch.nn.functional as F
 from scipy.optimize import linear_sum_assignment
 
+from stow.config import LossConfig
 from stow.train.points import point_sample
 
 
@@ -36,6 +37,11 @@ class HungarianMatcher:
         self.cost_dice = cost_dice
         self.num_points = num_points
 
+    @classmethod
+    def for_losses(cls, cfg: LossConfig) -> HungarianMatcher:
+        """The matcher whose costs weigh the terms as the loss does."""
+        return cls(cfg.class_weight, cfg.mask_weight, cfg.dice_weight, cfg.num_points)
+
     def match(
         self,
         logits: torch.Tensor,
@@ -61,7 +67,7 @@ class HungarianMatcher:
         Each item's predictions and targets are scored on the same random points (the same in every
         frame of a clip), so resolutions may differ. Indices are LongTensors on the logits' device,
         sorted by query; an item without objects gets two empty ones. Items with objects draw their
-        points in order, so the random stream is the same as matching them one by one.
+        points in one call, which on CPU gives the same numbers as matching them one by one.
         """
         device = logits.device
         empty = torch.empty(0, dtype=torch.long, device=device)

@@ -23,7 +23,7 @@ class SetCriterion(nn.Module):
     def __init__(self, cfg: LossConfig, matcher: HungarianMatcher | None = None):
         super().__init__()
         self.cfg = cfg
-        self.matcher = matcher or HungarianMatcher(cfg.class_weight, cfg.mask_weight, cfg.dice_weight, cfg.num_points)
+        self.matcher = matcher or HungarianMatcher.for_losses(cfg)
 
     def forward(self, outputs: dict, targets: list[list[dict]]) -> dict[str, torch.Tensor]:
         """Named terms class, mask, dice (summed over the layers; per layer as class_1 ... dice_L), the
@@ -38,10 +38,11 @@ class SetCriterion(nn.Module):
         for name in MASK_TERMS:
             losses[name] = sum(losses[f"{name}_{i}"] for i in range(1, len(layers) + 1))
         losses.update(self.final_terms(layers[-1], matches))  # `matches` is now the final layer's
-        losses["total"] = sum(weight * losses[name] for name, weight in self.weights().items())
+        losses["total"] = sum(weight * losses[name] for name, weight in self.term_weights().items())
         return losses
 
-    def weights(self) -> dict[str, float]:
+    def term_weights(self) -> dict[str, float]:
+        """The coefficient of each named term in the total."""
         return {"class": self.cfg.class_weight, "mask": self.cfg.mask_weight, "dice": self.cfg.dice_weight}
 
     def prepare(self, targets: list[list[dict]], final: dict):

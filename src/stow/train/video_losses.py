@@ -16,6 +16,7 @@ from torch import nn
 
 from stow.config import LossConfig
 from stow.train.losses import STOWCriterion, point_mask_losses
+from stow.train.matcher import HungarianMatcher
 from stow.train.set_criterion import SetCriterion
 
 
@@ -67,8 +68,9 @@ class VITACriterion(nn.Module):
 
     def __init__(self, cfg: LossConfig):
         super().__init__()
-        self.frame = STOWCriterion(cfg)
-        self.video = VideoCriterion(cfg)
+        matcher = HungarianMatcher.for_losses(cfg)
+        self.frame = STOWCriterion(cfg, matcher)
+        self.video = VideoCriterion(cfg, matcher)
 
     def forward(self, outputs: dict, targets: list[list[dict]]) -> dict[str, torch.Tensor]:
         frame, video = self.frame(outputs, targets), self.video(outputs, targets)
