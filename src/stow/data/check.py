@@ -56,6 +56,18 @@ def _check_image(path: Path, width: int, height: int, depth: bool) -> None:
         _require(image.dtype == np.uint16 and image.ndim == 2, f"depth file {path} is not a 16-bit single-channel PNG")
 
 
+def _check_area_and_box(annotation: dict, t: int, rle: dict, where: str) -> None:
+    """A stated area or box must be the mask's own (a box within a pixel, for rounding by other tools)."""
+    area, box = ytvis.mask_area_and_box(rle)
+    stated = (annotation.get("areas") or [None] * (t + 1))[t]
+    _require(stated is None or (isinstance(stated, (int, float)) and not isinstance(stated, bool) and stated == area),
+             f"{where} has the area {stated!r} but its mask covers {area} pixels; fix or drop 'areas'")
+    stated = (annotation.get("bboxes") or [None] * (t + 1))[t]
+    _require(stated is None or (isinstance(stated, list) and len(stated) == 4
+                                and all(isinstance(x, (int, float)) and abs(x - y) <= 1 for x, y in zip(stated, box))),
+             f"{where} has the bbox {stated!r} but its mask's box is {box} ([x, y, w, h]); fix or drop 'bboxes'")
+
+
 def check_dataset(root: Path, annotations: Path | None = None, read_images: bool = True, progress: bool = True) -> Summary:
     """Validate `root` (frames relative to it) against its annotations file; return a summary."""
     root = Path(root)
@@ -71,7 +83,8 @@ def check_dataset(root: Path, annotations: Path | None = None, read_images: bool
         _require(isinstance(data.get(key), list), f"annotations file {path} has no '{key}' list")
 
     videos = {}
-    for v in data["videos"]:
+    for i, v in enumerate(data["videos"]):
+        _require(isinstance(v, dict), f"{path}: videos entry {i} is not a JSON object")
         vid = v.get("id")
         _require(isinstance(vid, int) and vid not in videos, f"{path}: video id {vid!r} is missing, not an integer, or repeated")
         for key in ("width", "height", "length"):
@@ -92,8 +105,11 @@ def check_dataset(root: Path, annotations: Path | None = None, read_images: bool
 
     visible = {vid: np.zeros(v["length"], int) for vid, v in videos.items()}
     ids, hidden, spans, areas = set(), 0, 0, []
-    for a in data["annotations"]:
+    for i, a in enumerate(data["annotations"]):
+        _require(isinstance(a, dict), f"{path}: annotations entry {i} is not a JSON object")
         aid = a.get("id")
+        _require(isinstance(aid, int) and not isinstance(aid, bool),
+                 f"{path}: annotations entry {i} has the id {aid!r}; every annotation needs an integer id")
         _require(aid not in ids, f"{path}: annotation id {aid!r} is repeated")
         ids.add(aid)
         v = videos.get(a.get("video_id"))
@@ -112,15 +128,13 @@ def check_dataset(root: Path, annotations: Path | None = None, read_images: bool
             if rle is None:
                 present.append(False)
                 continue
-            _require(isinstance(rle, dict) and "counts" in rle and "size" in rle,
-                     f"{path}: annotation {aid} frame {t} is not an RLE mask (needs 'size' and 'counts')")
-            _require(list(rle["size"]) == [v["height"], v["width"]],
-                     f"{path}: annotation {aid} frame {t} has mask size {rle['size']}, "
+            _require(not isinstance(rle, dict) or rle.get("size", [v["height"], v["width"]]) == [v["height"], v["width"]],
+                     f"{path}: annotation {aid} frame {t} has mask size {rle.get('size') if isinstance(rle, dict) else None}, "
                      f"but video {v['id']} is {v['height']}x{v['width']} (height x width)")
-            try:
-                mask = ytvis.decode_mask(rle)
-            except Exception as e:  # pycocotools raises several types on corrupt counts
-                raise DatasetError(f"{path}: annotation {aid} frame {t} has an RLE that cannot be decoded ({e})") from e
+            problem = ytvis.rle_problem(rle)
+            _require(problem is None, f"{path}: annotation {aid} frame {t} {problem}")
+            mask = ytvis.decode_mask(rle)  # rle_problem has refused what pycocotools cannot decode
+            _check_area_and_box(a, t, rle, f"{path}: annotation {aid} frame {t}")
             present.append(bool(mask.any()))
             if mask.any():
                 areas.append(int(mask.sum()))

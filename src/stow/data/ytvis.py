@@ -27,6 +27,50 @@ def encode_mask(mask: np.ndarray) -> dict:
     return {"size": [int(s) for s in rle["size"]], "counts": rle["counts"].decode("ascii")}
 
 
+def rle_counts(counts: str) -> list[int]:
+    """The run lengths of COCO's compressed RLE text: each run in 5-bit groups (chars from '0'), a 0x20
+    bit for "more groups follow", a sign bit in the last group, and runs after the second stored as the
+    difference from the run two before."""
+    runs, i = [], 0
+    while i < len(counts):
+        value, shift, more = 0, 0, True
+        while more:
+            if i == len(counts):
+                raise ValueError("its compressed counts end in the middle of a run")
+            c = ord(counts[i]) - 48
+            value |= (c & 0x1F) << shift
+            more, shift, i = bool(c & 0x20), shift + 5, i + 1
+            if not more and c & 0x10:
+                value |= -1 << shift
+        runs.append(value + (runs[-2] if len(runs) > 2 else 0))
+    return runs
+
+
+def rle_problem(rle) -> str | None:
+    """What makes `rle` not an RLE of its own size (None if it is one): pycocotools reads past the
+    end of counts that cover fewer than height x width pixels, and then returns garbage or hangs."""
+    if not isinstance(rle, dict) or "size" not in rle or "counts" not in rle:
+        return "is not an RLE mask (a JSON object with 'size' and 'counts')"
+    size, counts = rle["size"], rle["counts"]
+    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)):
+        return f"has the RLE size {size!r}, not [height, width]"
+    if isinstance(counts, list):
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in counts):
+            return "has RLE counts that are not all whole numbers"
+        runs = counts
+    elif isinstance(counts, str):
+        try:
+            runs = rle_counts(counts)
+        except ValueError as e:
+            return f"has an RLE that cannot be decoded ({e})"
+    else:
+        return "has RLE counts that are neither a compressed string nor a list of run lengths"
+    if any(v < 0 for v in runs) or sum(runs) != size[0] * size[1]:
+        return (f"has RLE counts covering {sum(runs)} pixels, not the {size[0]} x {size[1]} = {size[0] * size[1]} "
+                "of its size")
+    return None
+
+
 def coco_rle(rle: dict) -> dict:
     """The form pycocotools' functions take, from a JSON RLE (compressed text or uncompressed counts)."""
     if isinstance(rle["counts"], list):
@@ -67,5 +111,8 @@ def has_depth(videos: list[dict]) -> bool:
 
 
 def load(path: Path) -> dict:
-    with open(path) as f:
-        return json.load(f)
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not a UTF-8 text file, so not a JSON annotations or results file") from None

@@ -10,11 +10,12 @@ the frames where it appears (not COCO's 32^2 and 96^2). A figure with no ground 
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 
 import numpy as np
 
-from stow.data.ytvis import decode_mask, mask_area_and_box
+from stow.data.ytvis import decode_mask, mask_area_and_box, rle_problem
 
 IOU_THRESHOLDS = np.linspace(0.5, 0.95, 10)
 RECALL_POINTS = np.linspace(0.0, 1.0, 101)
@@ -39,16 +40,23 @@ def check_inputs(gt: dict, results: list) -> None:
                 raise ValueError(f"{name}: the video id is not in the ground truth")
             if track.get("category_id") not in categories:
                 raise ValueError(f"{name}: category {track.get('category_id')} is not in the ground truth")
-            if where == "results entry" and not isinstance(track.get("score"), (int, float)):
-                raise ValueError(f"{name} has no numeric score")
+            score = track.get("score")
+            if where == "results entry" and (isinstance(score, bool) or not isinstance(score, (int, float))
+                                             or not math.isfinite(score)):
+                raise ValueError(f"{name} has the score {score!r}; a score is a finite number")
             segmentations = track.get("segmentations")
             if not isinstance(segmentations, list) or len(segmentations) != video["length"]:
                 n = len(segmentations) if isinstance(segmentations, list) else 0
                 raise ValueError(f"{name} has {n} segmentations but the video has {video['length']} frames")
             size = [video["height"], video["width"]]
             for t, rle in enumerate(segmentations):
-                if rle is not None and list(rle["size"]) != size:
+                if rle is None:
+                    continue
+                if isinstance(rle, dict) and rle.get("size", size) != size:
                     raise ValueError(f"{name}, frame {t}: mask size {rle['size']} is not the video's {size}")
+                problem = rle_problem(rle)
+                if problem is not None:
+                    raise ValueError(f"{name}, frame {t} {problem}")
 
 
 def _masks(rles: list, shape: tuple[int, int]) -> np.ndarray:
