@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import traceback
 from pathlib import Path
 
 SIZE_HELP = "frame size WIDTHxHEIGHT, e.g. 320x240"
@@ -64,7 +65,7 @@ def _generate_config(args):
         rates.remove = 0.0
     if args.no_occluder:
         rates.occlude = 0.0
-    frames = args.frames or (15 if args.scene == "tabletop" else 5)
+    frames = args.frames if args.frames is not None else (15 if args.scene == "tabletop" else 5)
     return GenerateConfig(
         scene=args.scene, split=args.split, sequences=args.sequences, frames=frames,
         width=args.size[0], height=args.size[1], seed=args.seed,
@@ -168,10 +169,12 @@ def cmd_track(args) -> int:
 
     if (args.input is None) == (args.data is None):
         raise ValueError("give either --input (frames of one sequence) or --data (a dataset folder)")
-    if args.device == "auto":
-        import torch
+    import torch
 
+    if args.device == "auto":
         args.device = "cuda" if torch.cuda.is_available() else "cpu"
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {args.device}: no CUDA GPU is available to this torch; use --device cpu")
     if args.data is not None and args.depth is not None:
         raise ValueError("--depth goes with --input; with --data the dataset's own depth images are used")
     shipped = args.weights is None
@@ -222,6 +225,7 @@ def cmd_benchmark(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stow", description="Segment and track unseen objects across discrete frames.")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error, e.g. for a bug report")
     sub = parser.add_subparsers(dest="command", required=True)
 
     demo = sub.add_parser("demo", help="generate, check and draw a small dataset of each scene, and track one with the shipped weights")
@@ -306,7 +310,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def describe_error(error: BaseException) -> str | None:
+    """One sentence for an expected failure (bad input, a file that cannot be read or written), naming
+    the file and what to do; None for anything else, which is a bug in stow and keeps its traceback."""
+    import cv2
+    from safetensors import SafetensorError
+
+    if isinstance(error, OSError) and error.filename is not None:
+        fix = {PermissionError: "check its permissions", IsADirectoryError: "give a file, not a folder",
+               NotADirectoryError: "a part of the path is a file; give a folder",
+               FileNotFoundError: "check the path", FileExistsError: "remove it or choose another path"}
+        return (f"{error.filename}: {error.strerror or error}; "
+                f"{fix.get(type(error), 'check the path and the disk (space, permissions)')}")
+    if isinstance(error, (OSError, ValueError, RuntimeError)):  # JSON and Unicode decoding errors are ValueErrors
+        return str(error)
+    if isinstance(error, SafetensorError):
+        return f"a weights file is not a valid safetensors file ({error}); give weights written by stow train"
+    if isinstance(error, cv2.error):
+        return f"OpenCV cannot process an image ({error.err or error}); check the image files and their sizes"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command. Every expected failure ends in one `stow: error:` line and exit status 1;
+    `stow --debug COMMAND` shows its traceback too."""
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.argv = argv  # recorded by commands that write down how their figures were made
@@ -315,8 +342,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("stow: interrupted; finished work is kept, rerun the same command to continue", file=sys.stderr)
         return 130
-    except (ValueError, FileNotFoundError, RuntimeError) as e:
-        print(f"stow: error: {e}", file=sys.stderr)
+    except Exception as e:
+        message = describe_error(e)
+        if message is None:
+            raise  # a bug in stow: its traceback is the report
+        if args.debug:
+            traceback.print_exc()
+        print(f"stow: error: {message}", file=sys.stderr)
         return 1
 
 

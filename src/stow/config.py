@@ -119,6 +119,8 @@ def _coerce(section, section_name: str, name: str, value):
         return tuple(items)
     if isinstance(current, str) or (current is None and isinstance(value, (int, float)) and not isinstance(value, bool)):
         return str(value)  # paths and names: `out=2024` is a folder, not a number
+    if isinstance(current, bool) and not isinstance(value, bool):
+        raise ValueError(f"config key {section_name}.{name} needs true or false, not {value!r}")
     if isinstance(current, (int, float)) and not isinstance(current, bool):
         return _coerce_number(section_name, name, type(current), value)
     return value
@@ -154,6 +156,11 @@ def _apply(config: Config, sections, where: str) -> Config:
     return config
 
 
+def model_config(values, where: str) -> ModelConfig:
+    """A ModelConfig from a mapping (a weights file's metadata), each value checked as in a config file."""
+    return _apply(Config(), {"model": values}, where).model
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
     """Defaults, then the YAML file, then `section.key=value` overrides."""
     config = Config()
@@ -176,4 +183,15 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
         except yaml.YAMLError:
             value = raw
         _apply(config, {section: {name: value}}, f"override {item!r}")
+    _check_counts(config.train)
     return config
+
+
+POSITIVE_TRAIN_KEYS = ("iterations", "checkpoint_every", "eval_every", "log_every", "batch_size", "frames")
+
+
+def _check_counts(train: TrainConfig) -> None:
+    """Refuse counts that would silently train nothing (iterations=-5 wrote untrained weights) or divide by zero."""
+    for name in POSITIVE_TRAIN_KEYS:
+        if getattr(train, name) < 1:
+            raise ValueError(f"config key train.{name} must be at least 1, not {getattr(train, name)}")

@@ -11,7 +11,7 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
-from stow.config import ModelConfig
+from stow.config import ModelConfig, model_config
 from stow.fileio import atomic_write
 
 
@@ -40,7 +40,14 @@ def read_metadata(path: str | Path) -> dict[str, str]:
 
 def input_size(path: str | Path) -> tuple[int, int]:
     """(width, height) the network of a weights file was trained at."""
-    width, height = (int(v) for v in read_metadata(path).get("input_size", "320x240").split("x"))
+    text = read_metadata(path).get("input_size", "320x240")
+    try:
+        width, height = (int(v) for v in text.split("x"))
+    except ValueError:
+        raise ValueError(f"weights file {path} has the input size {text!r} in its metadata, not WIDTHxHEIGHT "
+                         "like 320x240; rewrite it with stow's save_weights") from None
+    if width < 1 or height < 1:
+        raise ValueError(f"weights file {path} has the input size {text!r} in its metadata; both sides must be positive")
     return width, height
 
 
@@ -50,12 +57,16 @@ def load_model(path: str | Path, device: str | torch.device = "cpu"):
 
     metadata = read_metadata(path)
     try:
-        cfg = ModelConfig(**json.loads(metadata["model_config"]))
-    except TypeError as e:
-        raise ValueError(f"{path} describes a network this version of stow cannot build ({e})") from e
+        values = json.loads(metadata["model_config"])
+    except json.JSONDecodeError as e:
+        raise ValueError(f"weights file {path} has a model configuration that is not valid JSON ({e})") from None
+    cfg = model_config(values, f"weights file {path} describes a network this version of stow cannot build")
     cfg.pretrained = False  # the file holds every weight; no ImageNet file needed
     model = build_model(cfg)
-    state = load_file(str(path))
+    try:
+        state = load_file(str(path))
+    except Exception as e:  # safetensors' own error types, e.g. on a truncated file
+        raise ValueError(f"weights file {path} cannot be read ({e}); is it truncated? write it again") from e
     model_keys = set(model.state_dict())
     missing = model_keys - set(state)
     if missing:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from stow.data import ytvis
@@ -32,6 +33,8 @@ def evaluate(gt, results, score_threshold: float = DEFAULT_SCORE_THRESHOLD, with
     the list) against `gt` (a path or the dict). AP uses every prediction, ranked by score; the tracking
     metrics only the predictions scoring at least `score_threshold`. `with_curve` adds "curve", the
     video precision-recall curve (vis_ap.precision_recall_curve) from the same matching."""
+    if not math.isfinite(score_threshold):
+        raise ValueError(f"the score threshold must be a finite number, not {score_threshold}")
     gt = _load(gt, "ground-truth", dict)
     results = _load(results, "results", list)
     matched = match_tracks(gt, results)

@@ -69,6 +69,9 @@ class GenerateConfig:
             raise ValueError(f"--split must be one of {SPLITS}, not {self.split!r}")
         if self.sequences < 1 or self.frames < 1:
             raise ValueError("--sequences and --frames must be at least 1")
+        for name, p in dataclasses.asdict(self.rates).items():
+            if not 0.0 <= p <= 1.0:  # also refuses NaN, which would write invalid JSON
+                raise ValueError(f"--p-{name} is a probability, between 0 and 1, not {p}")
         if not (16 <= self.width <= 1920 and 16 <= self.height <= 1440):
             raise ValueError(f"--size {self.width}x{self.height} is outside 16x16 .. 1920x1440")
 

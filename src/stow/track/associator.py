@@ -12,6 +12,8 @@ reproduces that.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,8 +40,16 @@ class Trajectory:
         return float(np.mean([m.score for m in self.members]))
 
 
+def check_thresholds(delta_score: float, delta_match: float) -> None:
+    """NaN compares false with everything, so a NaN threshold would silently keep or drop every token."""
+    for name, value in (("score threshold (delta_score)", delta_score), ("match threshold (delta_match)", delta_match)):
+        if not math.isfinite(value):
+            raise ValueError(f"the {name} must be a finite number, not {value}")
+
+
 class Associator:
     def __init__(self, delta_score: float = 0.6, delta_match: float = 0.2, similarity: str = "max"):
+        check_thresholds(delta_score, delta_match)
         if similarity not in ("max", "latest"):
             raise ValueError(f"similarity must be 'max' (the paper) or 'latest' (the public code), not {similarity!r}")
         self.delta_score, self.delta_match, self.similarity = delta_score, delta_match, similarity

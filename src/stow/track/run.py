@@ -63,15 +63,29 @@ def write_sequence(out: Path, images: list[np.ndarray], tracks: list[Track]) -> 
         save_png(out / "overlays" / f"{t:03d}.png", overlay(image, masks))
 
 
+def check_sizes(paths: list[Path], images: list[np.ndarray], depth_paths: list[Path] = (),
+                depths: list[np.ndarray] | None = None) -> None:
+    """One sequence, one frame size: a track's masks all have its size, and each depth image is its frame's."""
+    for path, image in zip(paths, images):
+        if image.shape[:2] != images[0].shape[:2]:
+            raise ValueError(f"frame {path} is {image.shape[1]}x{image.shape[0]} but the first frame {paths[0]} is "
+                             f"{images[0].shape[1]}x{images[0].shape[0]}; every frame of a sequence must have one size")
+    for path, depth, frame in zip(depth_paths, depths or [], paths):
+        if depth.shape != images[0].shape[:2]:
+            raise ValueError(f"depth image {path} is {depth.shape[1]}x{depth.shape[0]} but its frame {frame} is "
+                             f"{images[0].shape[1]}x{images[0].shape[0]}; give depth aligned to the colour frames")
+
+
 def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | None = None) -> list[Track]:
     paths = frame_paths(source)
     images = [read_rgb(p) for p in paths]
-    depths = None
+    depth_paths, depths = [], None
     if depth_source is not None:
         depth_paths = frame_paths(depth_source)
         if len(depth_paths) != len(paths):
             raise ValueError(f"{len(paths)} frames but {len(depth_paths)} depth images at {depth_source}")
         depths = [read_depth(p) for p in depth_paths]
+    check_sizes(paths, images, depth_paths, depths)
     tracks = tracker.track(images, depths)
     out.mkdir(parents=True, exist_ok=True)
     ytvis.write_json_atomic(out / "results.json", results_entries(tracks, video_id=1))
@@ -83,13 +97,18 @@ def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | N
 def read_video(root: Path, video: dict, in_channels: int = 3) -> tuple[list[np.ndarray], list[np.ndarray] | None]:
     """The RGB frames of one video of a dataset folder, and its depth images when the weights take
     RGB-D (in_channels 4)."""
-    images = [read_rgb(Path(root) / name) for name in video["file_names"]]
+    paths = [Path(root) / name for name in video["file_names"]]
+    images = [read_rgb(p) for p in paths]
+    check_sizes(paths, images)
     if in_channels != 4:
         return images, None
     if "depth_file_names" not in video:
         raise ValueError(f"the weights expect RGB-D, but video {video['id']} of {root} lists no depth_file_names")
     scale = video.get("depth_scale", 0.001)
-    return images, [read_depth(Path(root) / name, scale) for name in video["depth_file_names"]]
+    depth_paths = [Path(root) / name for name in video["depth_file_names"]]
+    depths = [read_depth(p, scale) for p in depth_paths]
+    check_sizes(paths, images, depth_paths, depths)
+    return images, depths
 
 
 def track_dataset(tracker: Tracker, root: Path, out: Path, progress: bool = True) -> Path:

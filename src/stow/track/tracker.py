@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 
 from stow.data.images import network_depth, network_rgb
-from stow.track.associator import Associator, Token
+from stow.track.associator import Associator, Token, check_thresholds
 
 
 @dataclass
@@ -104,6 +104,7 @@ class Tracker:
     def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6, delta_match: float = 0.2,
                  similarity: str = "max"):
         check_stow_network(model)
+        check_thresholds(delta_score, delta_match)  # before any frame is read
         self.model, self.input_size = model.eval(), input_size
         self.delta_score, self.delta_match, self.similarity = delta_score, delta_match, similarity
 
