@@ -1,0 +1,284 @@
+"""The bad-input corpus: each case runs the real `stow` command on one fault and expects one
+`stow: error:` line naming what is wrong, exit status 1, no traceback, and every input file unchanged."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from conftest import tiny_weights
+from safetensors.torch import load_file, save_file
+from safetensors import safe_open
+
+from stow.cli import main
+from stow.data import ytvis
+
+SHORT_RLE = {"size": [72, 96], "counts": "f9:d00000000000000000000000000000000000000bm1"}  # covers 2880 of 6912 pixels
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory, tabletop_dir) -> dict:
+    """Good inputs the cases start from: the tiny dataset, one sequence's frames, weights and a results file."""
+    root = tmp_path_factory.mktemp("world")
+    gt = ytvis.load(tabletop_dir / "annotations.json")
+    video = gt["videos"][0]
+    frames, depth = root / "frames", root / "depth"
+    frames.mkdir()
+    depth.mkdir()
+    for t, (name, depth_name) in enumerate(zip(video["file_names"], video["depth_file_names"])):
+        shutil.copy(tabletop_dir / name, frames / f"{t:02d}.png")
+        shutil.copy(tabletop_dir / depth_name, depth / f"{t:02d}.png")
+    results = [{"video_id": a["video_id"], "score": 0.9, "category_id": 1, "segmentations": a["segmentations"]}
+               for a in gt["annotations"]]
+    return {"data": tabletop_dir, "gt": gt, "frames": frames, "depth": depth, "results": results,
+            "weights": tiny_weights(root / "w.safetensors"), "rgbd": tiny_weights(root / "rgbd.safetensors", in_channels=4)}
+
+
+def _json(path: Path, payload) -> str:
+    path.write_text(json.dumps(payload))
+    return str(path)
+
+
+def _results(w, d, change) -> list[str]:
+    results = json.loads(json.dumps(w["results"]))
+    change(results)
+    return ["eval", "--gt", str(w["data"] / "annotations.json"), "--results", _json(d / "results.json", results)]
+
+
+def _gt(w, d, change) -> list[str]:
+    gt = json.loads(json.dumps(w["gt"]))
+    change(gt)
+    return ["eval", "--gt", _json(d / "gt.json", gt), "--results", _json(d / "results.json", w["results"])]
+
+
+def _check(w, d, change) -> list[str]:
+    gt = json.loads(json.dumps(w["gt"]))
+    change(gt)
+    return ["data", "check", str(w["data"]), "--annotations", _json(d / "annotations.json", gt), "--quiet"]
+
+
+def _first_mask(data) -> tuple[dict, int]:
+    a = next(a for a in data["annotations"] if any(data_rle for data_rle in a["segmentations"]))
+    return a, next(t for t, rle in enumerate(a["segmentations"]) if rle)
+
+
+def _set_seg(value):
+    def change(data):
+        a, t = _first_mask(data)
+        a["segmentations"][t] = value
+    return change
+
+
+def _set_first(key, value):
+    """Set one field of the first annotation that has a mask, at its first masked frame when `key` is per frame."""
+    def change(data):
+        a, t = _first_mask(data)
+        if key in ("areas", "bboxes"):
+            a[key][t] = value
+        else:
+            a[key] = value
+    return change
+
+
+def _score(value):
+    def change(results):
+        results[0]["score"] = value
+    return change
+
+
+def _track(w, d, *extra, weights="weights") -> list[str]:
+    return ["track", "--weights", str(w[weights]), "--input", str(w["frames"]), "--out", str(d / "out"), "--quiet",
+            *extra]
+
+
+def _frames_copy(w, d) -> Path:
+    frames = d / "frames"
+    shutil.copytree(w["frames"], frames)
+    return frames
+
+
+def _resized_frame(w, d) -> list[str]:
+    frames = _frames_copy(w, d)
+    cv2.imwrite(str(frames / "03.png"), np.zeros((40, 50, 3), np.uint8))
+    return ["track", "--weights", str(w["weights"]), "--input", str(frames), "--out", str(d / "out"), "--quiet"]
+
+
+def _resized_depth(w, d) -> list[str]:
+    depth = d / "depth"
+    shutil.copytree(w["depth"], depth)
+    cv2.imwrite(str(depth / "02.png"), np.zeros((30, 40), np.uint16))
+    return _track(w, d, "--depth", str(depth), weights="rgbd")
+
+
+def _weights_with(w, d, **metadata) -> Path:
+    with safe_open(str(w["weights"]), framework="pt") as f:
+        meta = {**f.metadata(), **metadata}
+    path = d / "edited.safetensors"
+    save_file(load_file(str(w["weights"])), str(path), metadata=meta)
+    return path
+
+
+def _model_field(w, d, name, value) -> list[str]:
+    with safe_open(str(w["weights"]), framework="pt") as f:
+        cfg = json.loads(f.metadata()["model_config"])
+    cfg[name] = value
+    return ["track", "--weights", str(_weights_with(w, d, model_config=json.dumps(cfg))), "--input", str(w["frames"]),
+            "--out", str(d / "out"), "--quiet"]
+
+
+def _truncated_weights(w, d) -> list[str]:
+    path = d / "truncated.safetensors"
+    data = w["weights"].read_bytes()
+    path.write_bytes(data[: len(data) - 1000])
+    return ["track", "--weights", str(path), "--input", str(w["frames"]), "--out", str(d / "out"), "--quiet"]
+
+
+def _a_file(d, name="file") -> str:
+    (d / name).write_text("not a folder")
+    return str(d / name)
+
+
+def _generate(d, *extra) -> list[str]:
+    return ["generate", "--scene", "tabletop", "--sequences", "1", "--frames", "2", "--size", "48x36", "--quiet",
+            "--out", str(d / "gen"), *extra]
+
+
+def _train(w, d, *overrides) -> list[str]:
+    return ["train", "--data", str(w["data"]), "--out", str(d / "run"), "--quiet", *overrides]
+
+
+CASES = {
+    # stow eval: results
+    "results not json": (lambda w, d: ["eval", "--gt", str(w["data"] / "annotations.json"), "--results",
+                                       _a_file(d, "r.json")], "is not valid JSON"),
+    "results not utf-8": (lambda w, d: ["eval", "--gt", str(w["data"] / "annotations.json"), "--results",
+                                        (d / "r.json").write_bytes(b"\xff\xfe\x00") and str(d / "r.json")], "not a UTF-8"),
+    "results missing": (lambda w, d: ["eval", "--gt", str(w["data"] / "annotations.json"), "--results",
+                                      str(d / "none.json")], "does not exist"),
+    "results an object": (lambda w, d: ["eval", "--gt", str(w["data"] / "annotations.json"), "--results",
+                                        _json(d / "r.json", {})], "must be a JSON list"),
+    "score nan": (lambda w, d: _results(w, d, _score(math.nan)), "a score is a finite number"),
+    "score infinite": (lambda w, d: _results(w, d, _score(math.inf)), "a score is a finite number"),
+    "score boolean": (lambda w, d: _results(w, d, _score(True)), "a score is a finite number"),
+    "score text": (lambda w, d: _results(w, d, _score("0.9")), "a score is a finite number"),
+    "results rle short counts": (lambda w, d: _results(w, d, lambda r: r[0]["segmentations"].__setitem__(0, SHORT_RLE)),
+                                 "covering 2880 pixels, not the 72 x 96 = 6912"),
+    "results rle short list": (lambda w, d: _results(w, d, lambda r: r[0]["segmentations"].__setitem__(
+        0, {"size": [72, 96], "counts": [100, 20]})), "covering 120 pixels"),
+    "results rle negative run": (lambda w, d: _results(w, d, lambda r: r[0]["segmentations"].__setitem__(
+        0, {"size": [72, 96], "counts": [7000, -88]})), "covering 6912 pixels"),
+    "results rle cut mid-run": (lambda w, d: _results(w, d, lambda r: r[0]["segmentations"].__setitem__(
+        0, {"size": [72, 96], "counts": "f9:d0P"})), "end in the middle of a run"),
+    "results segmentation text": (lambda w, d: _results(w, d, lambda r: r[0]["segmentations"].__setitem__(0, "mask")),
+                                  "is not an RLE mask"),
+    "results rle without counts": (lambda w, d: _results(w, d, lambda r: r[0]["segmentations"].__setitem__(
+        0, {"size": [72, 96]})), "is not an RLE mask"),
+    "results entry not an object": (lambda w, d: _results(w, d, lambda r: r.append(3)), "is not a JSON object"),
+    "results too few frames": (lambda w, d: _results(w, d, lambda r: r[0]["segmentations"].pop()),
+                               "has 5 segmentations but the video has 6 frames"),
+    "results unknown video": (lambda w, d: _results(w, d, lambda r: r[0].__setitem__("video_id", 99)),
+                              "the video id is not in the ground truth"),
+    "eval threshold nan": (lambda w, d: _results(w, d, lambda r: None) + ["--score-threshold", "nan"],
+                           "the score threshold must be a finite number"),
+    # stow eval: ground truth
+    "gt rle short counts": (lambda w, d: _gt(w, d, _set_seg(SHORT_RLE)), "covering 2880 pixels"),
+    "gt annotation not an object": (lambda w, d: _gt(w, d, lambda g: g["annotations"].append("x")),
+                                    "ground-truth annotation 8 is not a JSON object"),
+    "gt a list": (lambda w, d: ["eval", "--gt", _json(d / "gt.json", []), "--results", _json(d / "r.json", [])],
+                  "must be a JSON object"),
+    # stow data check
+    "check rle short counts": (lambda w, d: _check(w, d, _set_seg(SHORT_RLE)), "covering 2880 pixels"),
+    "check segmentation text": (lambda w, d: _check(w, d, _set_seg("mask")), "is not an RLE mask"),
+    "check rle without counts": (lambda w, d: _check(w, d, _set_seg({"size": [72, 96]})), "is not an RLE mask"),
+    "check rle counts a number": (lambda w, d: _check(w, d, _set_seg({"size": [72, 96], "counts": 5})),
+                                  "neither a compressed string nor a list"),
+    "check wrong area": (lambda w, d: _check(w, d, _set_first("areas", 3)), "has the area 3 but its mask covers"),
+    "check area text": (lambda w, d: _check(w, d, _set_first("areas", "big")), "has the area 'big'"),
+    "check wrong bbox": (lambda w, d: _check(w, d, _set_first("bboxes", [0, 0, 1, 1])), "has the bbox [0, 0, 1, 1]"),
+    "check annotation without id": (lambda w, d: _check(w, d, lambda g: g["annotations"][0].pop("id")),
+                                    "every annotation needs an integer id"),
+    "check annotation not an object": (lambda w, d: _check(w, d, lambda g: g["annotations"].insert(0, [1])),
+                                       "annotations entry 0 is not a JSON object"),
+    "check video not an object": (lambda w, d: _check(w, d, lambda g: g["videos"].append(None)),
+                                  "videos entry 2 is not a JSON object"),
+    "check no videos list": (lambda w, d: _check(w, d, lambda g: g.pop("videos")), "has no 'videos' list"),
+    "check missing folder": (lambda w, d: ["data", "check", str(d / "none"), "--quiet"], "does not exist"),
+    # stow track
+    "track frames of two sizes": (_resized_frame, "every frame of a sequence must have one size"),
+    "track depth of another size": (_resized_depth, "give depth aligned to the colour frames"),
+    "track no frames": (lambda w, d: ["track", "--weights", str(w["weights"]), "--input", str(d), "--out",
+                                      str(d / "out"), "--quiet"], "no frames found"),
+    "track weights missing": (lambda w, d: _track(w, d)[:2] + [str(d / "none.safetensors")] + _track(w, d)[3:],
+                              "not found"),
+    "track weights not safetensors": (lambda w, d: ["track", "--weights", _a_file(d, "w.safetensors"), "--input",
+                                                    str(w["frames"]), "--out", str(d / "out")],
+                                      "is not a safetensors weights file"),
+    "track weights truncated": (_truncated_weights, "is not a safetensors weights file"),
+    "track weights bad input size": (lambda w, d: ["track", "--weights", str(_weights_with(w, d, input_size="big")),
+                                                   "--input", str(w["frames"]), "--out", str(d / "out")],
+                                     "has the input size 'big' in its metadata"),
+    "track weights zero input size": (lambda w, d: ["track", "--weights", str(_weights_with(w, d, input_size="0x48")),
+                                                    "--input", str(w["frames"]), "--out", str(d / "out")],
+                                      "both sides must be positive"),
+    "track weights wrong-typed field": (lambda w, d: _model_field(w, d, "hidden_dim", "wide"),
+                                        "model.hidden_dim needs a number, not 'wide'"),
+    "track weights wrong-typed flag": (lambda w, d: _model_field(w, d, "multi_frame", "yes please"),
+                                       "model.multi_frame needs true or false"),
+    "track out is a file": (lambda w, d: _track(w, d)[:-3] + ["--out", _a_file(d), "--quiet"], "File exists"),
+    "track out under a file": (lambda w, d: _track(w, d)[:-3] + ["--out", _a_file(d) + "/sub", "--quiet"],
+                               "a part of the path is a file"),
+    "track threshold nan": (lambda w, d: _track(w, d, "--score-threshold", "nan"),
+                            "score threshold (delta_score) must be a finite number"),
+    "track depth count": (lambda w, d: _track(w, d, "--depth", str(w["depth"] / "0[0-2].png"), weights="rgbd"),
+                          "6 frames but 3 depth images"),
+    "track unreadable frame": (lambda w, d: ["track", "--weights", str(w["weights"]), "--input",
+                                             _a_file(d, "shot.png"), "--out", str(d / "out")], "as an image"),
+    # stow generate
+    "generate zero frames": (lambda w, d: _generate(d, "--frames", "0"), "must be at least 1"),
+    "generate zero sequences": (lambda w, d: _generate(d, "--sequences", "0"), "must be at least 1"),
+    "generate probability above 1": (lambda w, d: _generate(d, "--p-move", "1.5"), "--p-move is a probability"),
+    "generate negative probability": (lambda w, d: _generate(d, "--p-remove", "-0.1"), "--p-remove is a probability"),
+    "generate probability nan": (lambda w, d: _generate(d, "--p-flip", "nan"), "--p-flip is a probability"),
+    "generate out is a file": (lambda w, d: _generate(d)[:-1] + [_a_file(d)], "File exists"),
+    # stow train
+    "train negative iterations": (lambda w, d: _train(w, d, "train.iterations=-5"), "train.iterations must be at least 1"),
+    "train checkpoint every 0": (lambda w, d: _train(w, d, "train.checkpoint_every=0"),
+                                 "train.checkpoint_every must be at least 1"),
+    "train unknown key": (lambda w, d: _train(w, d, "train.speed=3"), "unknown config key train.speed"),
+    "train config missing": (lambda w, d: ["train", "--config", str(d / "none.yaml")], "config file"),
+}
+if not torch.cuda.is_available():
+    CASES["track cuda without cuda"] = (lambda w, d: _track(w, d, "--device", "cuda"), "no CUDA GPU is available")
+
+
+def _hashes(*folders: Path) -> dict:
+    return {p: hashlib.sha256(p.read_bytes()).hexdigest() for folder in folders for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_bad_input_ends_in_one_clear_error(case, world, tmp_path, capsys):
+    make, expected = CASES[case]
+    argv = make(world, tmp_path)
+    before = _hashes(tmp_path, world["data"], world["frames"].parent)
+    code = main(argv)
+    out, err = capsys.readouterr()
+    assert code == 1, (out, err)
+    errors = [line for line in err.splitlines() if line.startswith("stow: error: ")]
+    assert len(errors) == 1 and expected in errors[0], err
+    assert "Traceback" not in out + err
+    assert _hashes(tmp_path, world["data"], world["frames"].parent) == before
+
+
+def test_debug_shows_the_traceback(world, tmp_path, capsys):
+    argv = _results(world, tmp_path, _score(math.nan))
+    assert main(["--debug", *argv]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "stow: error: " in err.splitlines()[-1]
