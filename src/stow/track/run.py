@@ -13,7 +13,7 @@ from tqdm import tqdm
 from stow.baselines.video_queries import VideoQueryTracker
 from stow.data import ytvis
 from stow.data.images import read_depth, read_rgb
-from stow.fileio import atomic_write_text
+from stow.fileio import atomic_write_text, replace_folder
 from stow.track.tracker import Track, Tracker
 from stow.viz import frame_masks, overlay, save_png
 from stow.weights import input_size, load_model
@@ -76,6 +76,20 @@ def check_sizes(paths: list[Path], images: list[np.ndarray], depth_paths: list[P
                              f"{images[0].shape[1]}x{images[0].shape[0]}; give depth aligned to the colour frames")
 
 
+TRACK_OUTPUT = {"results.json", "frames.json", "masks", "overlays"}
+
+
+def check_output_folder(out: Path) -> None:
+    """`stow track --input` replaces its output folder whole, so it must hold nothing but an earlier output."""
+    existing = next(p for p in (out, *out.absolute().parents) if p.exists())
+    if not existing.is_dir():
+        raise ValueError(f"--out {out}: {existing} is a file; give a folder for results.json, masks/ and overlays/")
+    foreign = sorted(p.name for p in out.iterdir() if p.name not in TRACK_OUTPUT) if out.is_dir() else []
+    if foreign:
+        raise ValueError(f"--out {out} holds {foreign[0]}, which stow track did not write, and would be replaced whole; "
+                         "give a new folder or one of an earlier stow track")
+
+
 def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | None = None) -> list[Track]:
     paths = frame_paths(source)
     images = [read_rgb(p) for p in paths]
@@ -86,11 +100,15 @@ def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | N
             raise ValueError(f"{len(paths)} frames but {len(depth_paths)} depth images at {depth_source}")
         depths = [read_depth(p) for p in depth_paths]
     check_sizes(paths, images, depth_paths, depths)
+    check_output_folder(out)
     tracks = tracker.track(images, depths)
-    out.mkdir(parents=True, exist_ok=True)
-    ytvis.write_json_atomic(out / "results.json", results_entries(tracks, video_id=1))
-    write_sequence(out, images, tracks)
-    atomic_write_text(out / "frames.json", json.dumps([str(p) for p in paths], indent=1))
+
+    def write(folder: Path) -> None:
+        ytvis.write_json_atomic(folder / "results.json", results_entries(tracks, video_id=1))
+        write_sequence(folder, images, tracks)
+        atomic_write_text(folder / "frames.json", json.dumps([str(p) for p in paths], indent=1))
+
+    replace_folder(out, write)  # a kill or an error leaves the old output whole, never a mix with stale masks
     return tracks
 
 
