@@ -29,6 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from stow.data import ytvis
+from stow.folder_lock import folder_lock
 from stow.sim.assets import SPLITS, object_pool
 from stow.sim.depth_sensor import plain_depth_noise
 from stow.sim.look import LOOKS, sample_appearance
@@ -313,40 +314,41 @@ def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int,
     out = Path(out)
     indices = shard_indices(cfg.sequences, shard)
     out.mkdir(parents=True, exist_ok=True)
-    _check_or_write_manifest(cfg, out, shard)
-    for stale in (out / "videos").glob(".tmp-*"):
-        shutil.rmtree(stale, ignore_errors=True)
-    missing = [k for k in indices if not (out / "videos" / f"{k:05d}" / "sequence.json").exists()]
-    bar = tqdm(total=len(indices), initial=len(indices) - len(missing), unit="seq", disable=not progress,
-               desc=f"{cfg.scene}/{cfg.split}")
-    start, frames_done = time.perf_counter(), 0
+    with folder_lock(out, "stow generate"):  # a second run into this folder would mix its sequences in
+        _check_or_write_manifest(cfg, out, shard)
+        for stale in (out / "videos").glob(".tmp-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        missing = [k for k in indices if not (out / "videos" / f"{k:05d}" / "sequence.json").exists()]
+        bar = tqdm(total=len(indices), initial=len(indices) - len(missing), unit="seq", disable=not progress,
+                   desc=f"{cfg.scene}/{cfg.split}")
+        start, frames_done = time.perf_counter(), 0
 
-    def done(frames: int) -> None:
-        nonlocal frames_done
-        frames_done += frames
-        bar.update(1)
-        bar.set_postfix(frames_per_s=f"{frames_done / (time.perf_counter() - start):.1f}")
+        def done(frames: int) -> None:
+            nonlocal frames_done
+            frames_done += frames
+            bar.update(1)
+            bar.set_postfix(frames_per_s=f"{frames_done / (time.perf_counter() - start):.1f}")
 
-    try:
-        if workers <= 1:
-            for k in missing:
-                done(make_sequence(cfg, k, out))
-        else:
-            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-                pending = {pool.submit(make_sequence, cfg, k, out) for k in missing}
-                try:
-                    while pending:
-                        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                        for f in finished:
-                            done(f.result())
-                except BaseException:
-                    for f in pending:
-                        f.cancel()
-                    raise
-    finally:
-        bar.close()
-    info = {"description": f"stow synthetic {cfg.scene} {cfg.split}", "format": FORMAT, "shard": list(shard)}
-    return write_annotations(out, indices, info)
+        try:
+            if workers <= 1:
+                for k in missing:
+                    done(make_sequence(cfg, k, out))
+            else:
+                with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+                    pending = {pool.submit(make_sequence, cfg, k, out) for k in missing}
+                    try:
+                        while pending:
+                            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                            for f in finished:
+                                done(f.result())
+                    except BaseException:
+                        for f in pending:
+                            f.cancel()
+                        raise
+        finally:
+            bar.close()
+        info = {"description": f"stow synthetic {cfg.scene} {cfg.split}", "format": FORMAT, "shard": list(shard)}
+        return write_annotations(out, indices, info)
 
 
 def merge(out: Path, parts: list[Path]) -> Path:

@@ -1,0 +1,37 @@
+"""`stow generate` locks its output folder: a second live writer is refused with the holder's pid,
+and the lock of a killed writer is taken over."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+from stow.cli import main
+from stow.data.check import check_dataset
+from stow.folder_lock import LOCK_NAME
+
+HOLD = "import sys, time; from stow.folder_lock import folder_lock\n" \
+       "with folder_lock(sys.argv[1], 'stow generate'):\n    print('locked', flush=True); time.sleep(600)"
+
+
+def test_second_writer_refused_and_dead_writers_lock_taken_over(tmp_path, capsys):
+    out = tmp_path / "data"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        args = ["generate", "--scene", "tabletop", "--sequences", "1", "--frames", "2", "--size", "48x36", "--quiet",
+                "--out", str(out)]
+        assert main(args) == 1
+        err = capsys.readouterr().err
+        assert f"is being written by another stow generate (pid {holder.pid}" in err and "Traceback" not in err
+        assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]  # the refused run wrote nothing
+    finally:
+        os.kill(holder.pid, signal.SIGKILL)
+        holder.wait()
+    assert (out / LOCK_NAME).exists()  # a killed writer leaves its lock file, with its pid
+    assert main(args) == 0
+    assert not (out / LOCK_NAME).exists()
+    assert check_dataset(out, progress=False).videos == 1
