@@ -42,6 +42,7 @@ def world(tmp_path_factory, tabletop_dir) -> dict:
 
 
 def _json(path: Path, payload) -> str:
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(payload))
     return str(path)
 
@@ -249,6 +250,11 @@ CASES = {
     "generate negative probability": (lambda w, d: _generate(d, "--p-remove", "-0.1"), "--p-remove is a probability"),
     "generate probability nan": (lambda w, d: _generate(d, "--p-flip", "nan"), "--p-flip is a probability"),
     "generate out is a file": (lambda w, d: _generate(d)[:-1] + [_a_file(d)], "File exists"),
+    "generate over foreign annotations": (lambda w, d: _json(d / "gen" / "annotations.json", w["gt"]) and _generate(d),
+                                          "holds annotations.json but no dataset.json"),
+    "generate without its dataset.json": (lambda w, d: (shutil.copytree(w["data"], d / "gen"),
+                                                        (d / "gen" / "dataset.json").unlink()) and _generate(d),
+                                          "holds annotations.json but no dataset.json"),
     # stow train
     "train negative iterations": (lambda w, d: _train(w, d, "train.iterations=-5"), "train.iterations must be at least 1"),
     "train checkpoint every 0": (lambda w, d: _train(w, d, "train.checkpoint_every=0"),

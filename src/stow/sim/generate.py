@@ -294,6 +294,10 @@ def _check_or_write_manifest(cfg: GenerateConfig, out: Path, shard: tuple[int, i
                 "rerun with the same arguments to resume, or choose another --out"
             )
     else:
+        for made in ("annotations.json", "videos"):  # without dataset.json, nothing says these match the arguments
+            if (out / made).exists():
+                raise ValueError(f"{out} holds {made} but no dataset.json, so stow generate cannot tell whether it was "
+                                 "made with these arguments and would overwrite or reuse it; choose another --out")
         ytvis.write_json_atomic(path, manifest)
 
 
