@@ -36,3 +36,31 @@ def test_killed_run_resumes_where_it_stopped(tmp_path):
     clean = tmp_path / "clean"
     assert _stow(*ARGS, "--out", str(clean)).wait() == 0
     assert (first / "annotations.json").read_bytes() == (clean / "annotations.json").read_bytes()
+
+
+def _children(pid: int) -> list[int]:
+    return [int(c) for c in open(f"/proc/{pid}/task/{pid}/children").read().split()]
+
+
+def _running(pid: int) -> bool:
+    """Alive and not a zombie waiting to be reaped."""
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_killed_multi_worker_run_leaves_no_worker_behind(tmp_path):
+    out = tmp_path / "data"
+    proc = _stow(*ARGS, "--workers", "2", "--out", str(out), stderr=subprocess.DEVNULL)
+    deadline, workers = time.time() + 120, []
+    while proc.poll() is None and time.time() < deadline and len(workers) < 2:
+        time.sleep(0.05)
+        workers = [c for c in _children(proc.pid) if "spawn_main" in open(f"/proc/{c}/cmdline").read()]
+    assert len(workers) == 2, "the run ended before its workers were seen"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 10
+    while any(_running(w) for w in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_running(w) for w in workers)

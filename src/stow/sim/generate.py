@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import shutil
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -313,6 +315,17 @@ def write_annotations(out: Path, indices: list[int], info: dict) -> Path:
     return path
 
 
+def _die_with_parent(parent: int) -> None:
+    """Worker initializer: exit as soon as the parent is gone. A kill -9 of `stow generate` left its
+    workers writing into the dataset, racing the rerun that the released folder lock lets in."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.2)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
 def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int, int] = (0, 1), progress: bool = True) -> Path:
     """Make every missing sequence of `cfg` (this shard's slice), then write annotations.json."""
     out = Path(out)
@@ -338,7 +351,8 @@ def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int,
                 for k in missing:
                     done(make_sequence(cfg, k, out))
             else:
-                with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+                with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_die_with_parent,
+                                        initargs=(os.getpid(),)) as pool:
                     pending = {pool.submit(make_sequence, cfg, k, out) for k in missing}
                     try:
                         while pending:
