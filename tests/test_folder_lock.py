@@ -3,6 +3,7 @@ and the lock of a killed writer is taken over."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -35,3 +36,17 @@ def test_second_writer_refused_and_dead_writers_lock_taken_over(tmp_path, capsys
     assert main(args) == 0
     assert not (out / LOCK_NAME).exists()
     assert check_dataset(out, progress=False).videos == 1
+
+
+def test_two_concurrent_generates_give_one_dataset_and_one_refusal(tmp_path):
+    out = tmp_path / "data"
+    runs = [subprocess.Popen([sys.executable, "-m", "stow.cli", "generate", "--scene", "tabletop", "--sequences", "2",
+                              "--frames", "2", "--size", "48x36", "--quiet", "--seed", str(seed), "--out", str(out)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for seed in (3, 4)]
+    codes, errors = zip(*((run.wait(timeout=300), run.stderr.read()) for run in runs))
+    assert sorted(codes) == [0, 1], errors
+    loser = errors[codes.index(1)]
+    assert "is being written by another stow generate" in loser or "made with other arguments" in loser
+    winner_seed = (3, 4)[codes.index(0)]
+    assert json.loads((out / "dataset.json").read_text())["config"]["seed"] == winner_seed
+    assert check_dataset(out, progress=False).videos == 2
