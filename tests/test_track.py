@@ -8,6 +8,7 @@ import shutil
 
 import cv2
 import numpy as np
+import pytest
 import torch
 from conftest import tiny_network, tiny_weights
 
@@ -85,3 +86,14 @@ def test_online_session_matches_offline_without_multi_frame(tmp_path, tabletop_d
         assert seen.keys() == offline.keys()
         for k in seen:  # batched and single-frame convolutions may differ in the last bits
             assert (seen[k] & offline[k]).sum() >= 0.98 * (seen[k] | offline[k]).sum()
+
+
+def test_online_session_refuses_a_frame_of_another_size(tabletop_dir):
+    video = ytvis.load(tabletop_dir / "annotations.json")["videos"][0]
+    image = read_rgb(tabletop_dir / video["file_names"][0])
+    session = TrackingSession(tiny_network(), (64, 48), delta_score=0.0)
+    session.step(image)
+    with pytest.raises(ValueError, match="is 48x36 but the session's first frame is 96x72"):
+        session.step(image[::2, ::2])
+    assert len(session.features) == 1  # the refused frame left the session as it was
+    session.step(image)

@@ -137,9 +137,15 @@ class TrackingSession:
         self.model, self.input_size, self.delta_score = model.eval(), input_size, delta_score
         self.associator = Associator(delta_score, delta_match, similarity)
         self.features: list = []
+        self.frame_size: tuple[int, int] | None = None  # (h, w) of the first frame: a track's masks share one size
 
     @torch.no_grad()
     def step(self, image: np.ndarray, depth: np.ndarray | None = None) -> list[SeenObject]:
+        self.frame_size = self.frame_size or image.shape[:2]
+        for name, array in (("frame", image), ("depth image", depth)):
+            if array is not None and array.shape[:2] != self.frame_size:
+                raise ValueError(f"this {name} is {array.shape[1]}x{array.shape[0]} but the session's first frame is "
+                                 f"{self.frame_size[1]}x{self.frame_size[0]}; every frame of a sequence must have one size")
         frame = sequence_input(self.model, [image], self.input_size, None if depth is None else [depth])
         self.features.append(self.model.encode(frame))
         t = len(self.features) - 1
