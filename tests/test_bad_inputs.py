@@ -165,7 +165,7 @@ CASES = {
                                       str(d / "none.json")], "does not exist"),
     "results an object": (lambda w, d: ["eval", "--gt", str(w["data"] / "annotations.json"), "--results",
                                         _json(d / "r.json", {})], "must be a JSON list"),
-    "score nan": (lambda w, d: _results(w, d, _score(math.nan)), "a score is a finite number"),
+    "score nan": (lambda w, d: _results(w, d, _score(math.nan)), "results.json: results entry 0 (video 1) has the score nan"),
     "score infinite": (lambda w, d: _results(w, d, _score(math.inf)), "a score is a finite number"),
     "score boolean": (lambda w, d: _results(w, d, _score(True)), "a score is a finite number"),
     "score text": (lambda w, d: _results(w, d, _score("0.9")), "a score is a finite number"),
@@ -191,7 +191,11 @@ CASES = {
     # stow eval: ground truth
     "gt rle short counts": (lambda w, d: _gt(w, d, _set_seg(SHORT_RLE)), "covering 2880 pixels"),
     "gt annotation not an object": (lambda w, d: _gt(w, d, lambda g: g["annotations"].append("x")),
-                                    "ground-truth annotation 8 is not a JSON object"),
+                                    "gt.json: ground-truth annotation 8 is not a JSON object"),
+    "gt video not an object": (lambda w, d: _gt(w, d, lambda g: g["videos"].append(7)),
+                               "gt.json: video 2 is not a JSON object with integer id"),
+    "gt without length": (lambda w, d: _gt(w, d, lambda g: g["videos"][0].pop("length")),
+                          "gt.json: video 0 is not a JSON object with integer id, length"),
     "gt a list": (lambda w, d: ["eval", "--gt", _json(d / "gt.json", []), "--results", _json(d / "r.json", [])],
                   "must be a JSON object"),
     # stow data check

@@ -9,7 +9,7 @@ from pathlib import Path
 from stow.data import ytvis
 from stow.eval.image_ap import image_ap
 from stow.eval.tracking import DEFAULT_SCORE_THRESHOLD, tracking_metrics
-from stow.eval.vis_ap import ap_figures, match_tracks, precision_recall_curve
+from stow.eval.vis_ap import ap_figures, check_inputs, match_tracks, precision_recall_curve
 
 
 def _load(source, kind: str, expected: type):
@@ -35,8 +35,10 @@ def evaluate(gt, results, score_threshold: float = DEFAULT_SCORE_THRESHOLD, with
     video precision-recall curve (vis_ap.precision_recall_curve) from the same matching."""
     if not math.isfinite(score_threshold):
         raise ValueError(f"the score threshold must be a finite number, not {score_threshold}")
+    gt_file, results_file = (source if isinstance(source, (str, Path)) else None for source in (gt, results))
     gt = _load(gt, "ground-truth", dict)
     results = _load(results, "results", list)
+    check_inputs(gt, results, gt_file, results_file)  # here, to name the files; each figure checks again for its own callers
     matched = match_tracks(gt, results)
     metrics = {"video": ap_figures(matched), "image": image_ap(gt, results),
                "tracking": tracking_metrics(gt, results, score_threshold)}

@@ -24,13 +24,19 @@ AREA_RANGES = {"all": (0.0, 1e5 ** 2), "small": (0.0, 128.0 ** 2), "medium": (12
                "large": (256.0 ** 2, 1e5 ** 2)}
 
 
-def check_inputs(gt: dict, results: list) -> None:
-    """Refuse, with the offending entry named, what the official evaluator would silently zip or drop."""
+def check_inputs(gt: dict, results: list, gt_file=None, results_file=None) -> None:
+    """Refuse, with the offending entry (and its file, where given) named, what the official evaluator would
+    silently zip or drop."""
+    gt_name = f"{gt_file}: " if gt_file else ""
+    for i, v in enumerate(gt.get("videos", [])):
+        if not (isinstance(v, dict) and all(isinstance(v.get(k), int) for k in ("id", "length", "height", "width"))):
+            raise ValueError(f"{gt_name}video {i} is not a JSON object with integer id, length, height and width")
     videos = {v["id"]: v for v in gt.get("videos", [])}
     if not videos:
-        raise ValueError("the ground truth has no videos")
-    categories = {c["id"] for c in gt.get("categories", [])}
-    for where, tracks in (("ground-truth annotation", gt.get("annotations", [])), ("results entry", results)):
+        raise ValueError(f"{gt_name}the ground truth has no videos")
+    categories = {c.get("id") for c in gt.get("categories", []) if isinstance(c, dict)}
+    for where, tracks in ((f"{gt_name}ground-truth annotation", gt.get("annotations", [])),
+                          (f"{results_file}: results entry" if results_file else "results entry", results)):
         for i, track in enumerate(tracks):
             if not isinstance(track, dict):
                 raise ValueError(f"{where} {i} is not a JSON object")
@@ -41,7 +47,7 @@ def check_inputs(gt: dict, results: list) -> None:
             if track.get("category_id") not in categories:
                 raise ValueError(f"{name}: category {track.get('category_id')} is not in the ground truth")
             score = track.get("score")
-            if where == "results entry" and (isinstance(score, bool) or not isinstance(score, (int, float))
+            if where.endswith("results entry") and (isinstance(score, bool) or not isinstance(score, (int, float))
                                              or not math.isfinite(score)):
                 raise ValueError(f"{name} has the score {score!r}; a score is a finite number")
             segmentations = track.get("segmentations")
