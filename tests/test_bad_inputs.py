@@ -7,6 +7,8 @@ import hashlib
 import json
 import math
 import shutil
+import struct
+import zlib
 from pathlib import Path
 
 import cv2
@@ -141,6 +143,27 @@ def _truncated_weights(w, d) -> list[str]:
     return ["track", "--weights", str(path), "--input", str(w["frames"]), "--out", str(d / "out"), "--quiet"]
 
 
+def _huge_png(path: Path) -> Path:
+    """A PNG whose header claims 40000 x 40000 pixels, over OpenCV's limit (its data is a few bytes)."""
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    header = struct.pack(">IIBBBBB", 40000, 40000, 8, 2, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(bytes(100)))
+                     + chunk(b"IEND", b""))
+    return path
+
+
+def _huge_frame(w, d) -> list[str]:
+    _huge_png(_frames_copy(w, d) / "03.png")
+    return ["track", "--weights", str(w["weights"]), "--input", str(d / "frames"), "--out", str(d / "out"), "--quiet"]
+
+
+def _huge_frame_in_dataset(w, d) -> list[str]:
+    shutil.copytree(w["data"], d / "data")
+    _huge_png(d / "data" / w["gt"]["videos"][0]["file_names"][2])
+    return ["data", "check", str(d / "data"), "--quiet"]
+
+
 def _a_file(d, name="file") -> str:
     (d / name).write_text("not a folder")
     return str(d / name)
@@ -247,6 +270,8 @@ CASES = {
                           "6 frames but 3 depth images"),
     "track unreadable frame": (lambda w, d: ["track", "--weights", str(w["weights"]), "--input",
                                              _a_file(d, "shot.png"), "--out", str(d / "out")], "as an image"),
+    "track over-large frame": (_huge_frame, "frames/03.png (pixels <= CV_IO_MAX_IMAGE_PIXELS)"),
+    "check over-large frame": (_huge_frame_in_dataset, "rgb/00002.png (pixels <= CV_IO_MAX_IMAGE_PIXELS)"),
     # stow generate
     "generate zero frames": (lambda w, d: _generate(d, "--frames", "0"), "must be at least 1"),
     "generate zero sequences": (lambda w, d: _generate(d, "--sequences", "0"), "must be at least 1"),

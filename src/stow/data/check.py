@@ -12,6 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 from stow.data import ytvis
+from stow.data.images import imread
 
 
 class DatasetError(ValueError):
@@ -48,7 +49,7 @@ def _require(condition: bool, message: str) -> None:
 
 def _check_image(path: Path, width: int, height: int, depth: bool) -> None:
     _require(path.is_file(), f"frame file {path} is missing")
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = imread(path, cv2.IMREAD_UNCHANGED)
     _require(image is not None, f"frame file {path} cannot be read as an image")
     _require(image.shape[:2] == (height, width),
              f"frame file {path} is {image.shape[1]}x{image.shape[0]} but its video says {width}x{height}")

@@ -8,9 +8,17 @@ import cv2
 import numpy as np
 
 
+def imread(path: str | Path, flags: int) -> np.ndarray | None:
+    """cv2.imread, with OpenCV's refusals (an image over its pixel limit) as one error naming the file."""
+    try:
+        return cv2.imread(str(path), flags)
+    except cv2.error as e:
+        raise ValueError(f"OpenCV refuses to read {path} ({e.err}); is it an image of a sensible size?") from None
+
+
 def read_rgb(path: str | Path) -> np.ndarray:
     """HxWx3 uint8 RGB."""
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    bgr = imread(path, cv2.IMREAD_COLOR)
     if bgr is None:
         raise ValueError(f"cannot read {path} as an image")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
@@ -18,7 +26,7 @@ def read_rgb(path: str | Path) -> np.ndarray:
 
 def read_depth(path: str | Path, scale: float = 0.001) -> np.ndarray:
     """HxW float32 metres from a single-channel depth image (`scale` metres per unit; 0 = no reading)."""
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    raw = imread(path, cv2.IMREAD_UNCHANGED)
     if raw is None or raw.ndim != 2:
         raise ValueError(f"cannot read {path} as a single-channel depth image")
     return raw.astype(np.float32) * scale
