@@ -14,7 +14,7 @@ from stow.data.check import check_dataset
 from stow.folder_lock import LOCK_NAME
 
 HOLD = "import sys, time; from stow.folder_lock import folder_lock\n" \
-       "with folder_lock(sys.argv[1], 'stow generate'):\n    print('locked', flush=True); time.sleep(600)"
+       "with folder_lock(sys.argv[1]):\n    print('locked', flush=True); time.sleep(600)"
 
 
 def test_second_writer_refused_and_dead_writers_lock_taken_over(tmp_path, capsys):
@@ -27,7 +27,7 @@ def test_second_writer_refused_and_dead_writers_lock_taken_over(tmp_path, capsys
                 "--out", str(out)]
         assert main(args) == 1
         err = capsys.readouterr().err
-        assert f"is being written by another stow generate (pid {holder.pid}" in err and "Traceback" not in err
+        assert f"is being written by another stow process (pid {holder.pid}" in err and "Traceback" not in err
         assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]  # the refused run wrote nothing
     finally:
         os.kill(holder.pid, signal.SIGKILL)
@@ -38,6 +38,21 @@ def test_second_writer_refused_and_dead_writers_lock_taken_over(tmp_path, capsys
     assert check_dataset(out, progress=False).videos == 1
 
 
+def test_merge_takes_the_same_lock(tmp_path, capsys):
+    assert main(["generate", "--scene", "tabletop", "--sequences", "1", "--frames", "2", "--size", "48x36", "--quiet",
+                 "--out", str(tmp_path / "shard")]) == 0
+    out = tmp_path / "merged"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert main(["data", "merge", "--out", str(out), str(tmp_path / "shard")]) == 1
+        assert f"is being written by another stow process (pid {holder.pid}" in capsys.readouterr().err
+    finally:
+        os.kill(holder.pid, signal.SIGKILL)
+        holder.wait()
+
+
 def test_two_concurrent_generates_give_one_dataset_and_one_refusal(tmp_path):
     out = tmp_path / "data"
     runs = [subprocess.Popen([sys.executable, "-m", "stow.cli", "generate", "--scene", "tabletop", "--sequences", "2",
@@ -46,7 +61,7 @@ def test_two_concurrent_generates_give_one_dataset_and_one_refusal(tmp_path):
     codes, errors = zip(*((run.wait(timeout=300), run.stderr.read()) for run in runs))
     assert sorted(codes) == [0, 1], errors
     loser = errors[codes.index(1)]
-    assert "is being written by another stow generate" in loser or "made with other arguments" in loser
+    assert "is being written by another stow process" in loser or "made with other arguments" in loser
     winner_seed = (3, 4)[codes.index(0)]
     assert json.loads((out / "dataset.json").read_text())["config"]["seed"] == winner_seed
     assert check_dataset(out, progress=False).videos == 2

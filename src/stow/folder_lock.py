@@ -1,5 +1,5 @@
 """One writer per output folder. Two `stow generate` runs into one folder interleaved their sequences
-(seed-3 frames beside seed-4 masks); now the second is refused. The lock is an flock on a file in the
+(seed-3 frames beside seed-4 masks); now the second (a generate or a `stow data merge`) is refused. The lock is an flock on a file in the
 folder, so the kernel releases it when its holder dies, however it dies: a killed run's lock is simply
 taken by the next one. The file holds the holder's pid, for the refusal's message, and is removed on
 release, so a finished folder holds only its data."""
@@ -15,7 +15,7 @@ from pathlib import Path
 LOCK_NAME = ".stow.lock"
 
 
-def _lock(path: Path, command: str) -> int:
+def _lock(path: Path) -> int:
     """An fd holding the flock of the file now at `path` (a run that just released it may have removed it)."""
     while True:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -24,7 +24,7 @@ def _lock(path: Path, command: str) -> int:
         except BlockingIOError:
             holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
             os.close(fd)
-            raise ValueError(f"{path.parent} is being written by another {command} (pid {holder}, lock {path}); "
+            raise ValueError(f"{path.parent} is being written by another stow process (pid {holder}, lock {path}); "
                              "wait for it to finish, or give another --out") from None
         try:
             if os.stat(path).st_ino == os.fstat(fd).st_ino:
@@ -35,10 +35,10 @@ def _lock(path: Path, command: str) -> int:
 
 
 @contextmanager
-def folder_lock(folder: Path, command: str) -> Iterator[None]:
+def folder_lock(folder: Path) -> Iterator[None]:
     """Hold `folder`'s lock for the block, or raise ValueError naming the live process that holds it."""
     path = Path(folder) / LOCK_NAME
-    fd = _lock(path, command)
+    fd = _lock(path)
     try:
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())

@@ -331,7 +331,7 @@ def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int,
     out = Path(out)
     indices = shard_indices(cfg.sequences, shard)
     out.mkdir(parents=True, exist_ok=True)
-    with folder_lock(out, "stow generate"):  # a second run into this folder would mix its sequences in
+    with folder_lock(out):  # a second run into this folder would mix its sequences in
         _check_or_write_manifest(cfg, out, shard)
         for stale in (out / "videos").glob(".tmp-*"):
             shutil.rmtree(stale, ignore_errors=True)
@@ -389,13 +389,14 @@ def merge(out: Path, parts: list[Path]) -> Path:
     if missing:
         raise ValueError(f"the shards lack {len(missing)} sequences (first: {missing[0]}); finish them before merging")
     out.mkdir(parents=True, exist_ok=True)
-    _check_or_write_manifest(cfg, out, (0, 1))
-    for k, seq in sorted(seen.items()):
-        target = out / "videos" / seq.name
-        if not target.exists():
-            tmp = out / "videos" / f".tmp-{seq.name}"
-            shutil.rmtree(tmp, ignore_errors=True)
-            shutil.copytree(seq, tmp)
-            tmp.rename(target)
-    info = {"description": f"stow synthetic {cfg.scene} {cfg.split}", "format": FORMAT, "shard": [0, 1]}
-    return write_annotations(out, list(range(cfg.sequences)), info)
+    with folder_lock(out):
+        _check_or_write_manifest(cfg, out, (0, 1))
+        for k, seq in sorted(seen.items()):
+            target = out / "videos" / seq.name
+            if not target.exists():
+                tmp = out / "videos" / f".tmp-{seq.name}"
+                shutil.rmtree(tmp, ignore_errors=True)
+                shutil.copytree(seq, tmp)
+                tmp.rename(target)
+        info = {"description": f"stow synthetic {cfg.scene} {cfg.split}", "format": FORMAT, "shard": [0, 1]}
+        return write_annotations(out, list(range(cfg.sequences)), info)
