@@ -129,8 +129,9 @@ def check_dataset(root: Path, annotations: Path | None = None, read_images: bool
             if rle is None:
                 present.append(False)
                 continue
-            _require(not isinstance(rle, dict) or rle.get("size", [v["height"], v["width"]]) == [v["height"], v["width"]],
-                     f"{path}: annotation {aid} frame {t} has mask size {rle.get('size') if isinstance(rle, dict) else None}, "
+            size = rle.get("size") if isinstance(rle, dict) else None  # a missing size is rle_problem's to name
+            _require(size is None or size == [v["height"], v["width"]],
+                     f"{path}: annotation {aid} frame {t} has mask size {size}, "
                      f"but video {v['id']} is {v['height']}x{v['width']} (height x width)")
             problem = ytvis.rle_problem(rle)
             _require(problem is None, f"{path}: annotation {aid} frame {t} {problem}")

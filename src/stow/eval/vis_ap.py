@@ -35,8 +35,8 @@ def check_inputs(gt: dict, results: list, gt_file=None, results_file=None) -> No
     if not videos:
         raise ValueError(f"{gt_name}the ground truth has no videos")
     categories = {c.get("id") for c in gt.get("categories", []) if isinstance(c, dict)}
-    for where, tracks in ((f"{gt_name}ground-truth annotation", gt.get("annotations", [])),
-                          (f"{results_file}: results entry" if results_file else "results entry", results)):
+    for where, tracks, scored in ((f"{gt_name}ground-truth annotation", gt.get("annotations", []), False),
+                                  (f"{results_file}: results entry" if results_file else "results entry", results, True)):
         for i, track in enumerate(tracks):
             if not isinstance(track, dict):
                 raise ValueError(f"{where} {i} is not a JSON object")
@@ -47,8 +47,7 @@ def check_inputs(gt: dict, results: list, gt_file=None, results_file=None) -> No
             if track.get("category_id") not in categories:
                 raise ValueError(f"{name}: category {track.get('category_id')} is not in the ground truth")
             score = track.get("score")
-            if where.endswith("results entry") and (isinstance(score, bool) or not isinstance(score, (int, float))
-                                             or not math.isfinite(score)):
+            if scored and (isinstance(score, bool) or not isinstance(score, (int, float)) or not math.isfinite(score)):
                 raise ValueError(f"{name} has the score {score!r}; a score is a finite number")
             segmentations = track.get("segmentations")
             if not isinstance(segmentations, list) or len(segmentations) != video["length"]:
