@@ -219,6 +219,8 @@ CASES = {
                                "gt.json: video 2 is not a JSON object with integer id"),
     "gt without length": (lambda w, d: _gt(w, d, lambda g: g["videos"][0].pop("length")),
                           "gt.json: video 0 is not a JSON object with integer id, length"),
+    "gt a folder": (lambda w, d: ["eval", "--gt", str(w["data"]), "--results", _json(d / "r.json", [])],
+                    "is a folder; give the JSON file in it"),
     "gt a list": (lambda w, d: ["eval", "--gt", _json(d / "gt.json", []), "--results", _json(d / "r.json", [])],
                   "must be a JSON object"),
     # stow data check
@@ -264,6 +266,7 @@ CASES = {
                                "file is a file; give a folder"),
     "track out holds other files": (lambda w, d: _track(w, d)[:-3] + ["--out", str(Path(_a_file(d)).parent), "--quiet"],
                                     "which stow track did not write"),
+    "track device nonsense": (lambda w, d: _track(w, d, "--device", "gpu"), "--device gpu is not a device"),
     "track threshold nan": (lambda w, d: _track(w, d, "--score-threshold", "nan"),
                             "score threshold (delta_score) must be a finite number"),
     "track depth count": (lambda w, d: _track(w, d, "--depth", str(w["depth"] / "0[0-2].png"), weights="rgbd"),
@@ -284,6 +287,11 @@ CASES = {
     "generate without its dataset.json": (lambda w, d: (shutil.copytree(w["data"], d / "gen"),
                                                         (d / "gen" / "dataset.json").unlink()) and _generate(d),
                                           "holds annotations.json but no dataset.json"),
+    "generate unknown assets": (lambda w, d: _generate(d, "--assets", "nope"), "unknown asset sources ['nope']"),
+    "generate shard out of range": (lambda w, d: _generate(d, "--shard", "2/2"), "--shard must be i/N"),
+    "generate size too small": (lambda w, d: _generate(d, "--size", "8x8"), "outside 16x16"),
+    "merge a folder that is no shard": (lambda w, d: ["data", "merge", "--out", str(d / "m"), str(d)],
+                                        "dataset.json: No such file or directory"),
     # stow train
     "train negative iterations": (lambda w, d: _train(w, d, "train.iterations=-5"), "train.iterations must be at least 1"),
     "train checkpoint every 0": (lambda w, d: _train(w, d, "train.checkpoint_every=0"),

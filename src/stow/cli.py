@@ -173,6 +173,10 @@ def cmd_track(args) -> int:
 
     if args.device == "auto":
         args.device = "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        torch.device(args.device)
+    except RuntimeError:
+        raise ValueError(f"--device {args.device} is not a device; use cpu, cuda, cuda:1, ... or auto") from None
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"--device {args.device}: no CUDA GPU is available to this torch; use --device cpu")
     if args.data is not None and args.depth is not None:

@@ -17,6 +17,8 @@ def _load(source, kind: str, expected: type):
     if not isinstance(source, (str, Path)):
         data, name = source, kind
     else:
+        if Path(source).is_dir():
+            raise ValueError(f"the {kind} file {source} is a folder; give the JSON file in it (e.g. annotations.json)")
         if not Path(source).is_file():
             raise FileNotFoundError(f"the {kind} file {source} does not exist")
         try:

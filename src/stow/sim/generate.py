@@ -109,6 +109,16 @@ def _pool(split: str, sources: tuple[str, ...]):
     return object_pool(split, sources)
 
 
+def _objects(cfg: GenerateConfig) -> tuple[list, int]:
+    """The object pool of `cfg` and how many objects a sequence draws from it. generate() asks first, so
+    that unknown --assets are refused before a dataset.json records them."""
+    pool = _pool(cfg.split, cfg.sources)
+    wanted = Tabletop.objects_needed(cfg.frames) if cfg.scene == "tabletop" else cfg.frames + 12
+    if len(pool) < wanted and cfg.scene == "tabletop":
+        raise ValueError(f"{cfg.frames} tabletop frames need {wanted} objects; the {cfg.split} pool has {len(pool)}")
+    return pool, wanted
+
+
 def _round(values, digits: int = 5) -> list[float]:
     return [round(float(v), digits) for v in np.ravel(values)]
 
@@ -147,10 +157,7 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
     look_rng = sequence_rng(cfg, index, stream=LOOK_STREAM, attempt=attempt)
     room = sample_room(cfg.scene, rng)
     appearance = sample_appearance(cfg.scene, room.bin_size, cfg.width, look_rng) if cfg.look == "realistic" else None
-    pool = _pool(cfg.split, cfg.sources)
-    wanted = Tabletop.objects_needed(cfg.frames) if cfg.scene == "tabletop" else cfg.frames + 12
-    if len(pool) < wanted and cfg.scene == "tabletop":
-        raise ValueError(f"{cfg.frames} tabletop frames need {wanted} objects; the {cfg.split} pool has {len(pool)}")
+    pool, wanted = _objects(cfg)
     weights = np.array([SHELF_KIND_WEIGHT.get(a.kind, 1.0) if cfg.scene == "shelf" else 1.0 for a in pool])
     picks = rng.choice(len(pool), size=min(wanted, len(pool)), replace=False, p=weights / weights.sum())
     chosen = [pool[k] for k in picks]
@@ -330,6 +337,7 @@ def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int,
     """Make every missing sequence of `cfg` (this shard's slice), then write annotations.json."""
     out = Path(out)
     indices = shard_indices(cfg.sequences, shard)
+    _objects(cfg)
     out.mkdir(parents=True, exist_ok=True)
     with folder_lock(out):  # a second run into this folder would mix its sequences in
         _check_or_write_manifest(cfg, out, shard)
