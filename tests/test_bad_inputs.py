@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from conftest import tiny_weights
+from conftest import TINY_NETWORK, tiny_weights
 from safetensors.torch import load_file, save_file
 from safetensors import safe_open
 
@@ -178,6 +178,19 @@ def _train(w, d, *overrides) -> list[str]:
     return ["train", "--data", str(w["data"]), "--out", str(d / "run"), "--quiet", *overrides]
 
 
+def _damaged_checkpoint(w, d, suffix: str) -> list[str]:
+    """A real one-iteration run whose checkpoint file `suffix` is cut short, then resumed."""
+    from stow.config import load_config
+    from stow.train.loop import train
+
+    tiny = [*TINY_NETWORK, "loss.num_points=64", "train.size=[48,36]", "train.frames=2", "train.iterations=1",
+            f"train.data={w['data']}", f"train.out={d / 'run'}"]
+    train(load_config(None, tiny), progress=False)
+    damaged = next((d / "run" / "checkpoints").glob(f"*{suffix}"))
+    damaged.write_bytes(damaged.read_bytes()[:200])
+    return ["train", "--resume", "--quiet", *tiny, "train.iterations=2"]
+
+
 CASES = {
     # stow eval: results
     "results not json": (lambda w, d: ["eval", "--gt", str(w["data"] / "annotations.json"), "--results",
@@ -298,6 +311,10 @@ CASES = {
                                  "train.checkpoint_every must be at least 1"),
     "train unknown key": (lambda w, d: _train(w, d, "train.speed=3"), "unknown config key train.speed"),
     "train config missing": (lambda w, d: ["train", "--config", str(d / "none.yaml")], "config file"),
+    "train data missing": (lambda w, d: ["train", "--data", str(d / "none"), "--out", str(d / "run"), "--quiet",
+                                         *TINY_NETWORK], "annotations.json not found"),
+    "train weights checkpoint cut short": (lambda w, d: _damaged_checkpoint(w, d, ".safetensors"), "cannot be read"),
+    "train state checkpoint cut short": (lambda w, d: _damaged_checkpoint(w, d, ".state.pt"), "cannot be read"),
 }
 if not torch.cuda.is_available():
     CASES["track cuda without cuda"] = (lambda w, d: _track(w, d, "--device", "cuda"), "no CUDA GPU is available")
@@ -320,6 +337,16 @@ def test_bad_input_ends_in_one_clear_error(case, world, tmp_path, capsys):
     assert len(errors) == 1 and expected in errors[0], err
     assert "Traceback" not in out + err
     assert _hashes(tmp_path, world["data"], world["frames"].parent) == before
+
+
+def test_a_diverging_run_stops_with_advice_not_a_traceback(world, tmp_path, capsys):
+    # a NaN network used to stop scipy's assignment first; now the loop's own check speaks
+    argv = ["train", "--data", str(world["data"]), "--out", str(tmp_path / "run"), "--quiet", *TINY_NETWORK,
+            "loss.num_points=64", "train.size=[48,36]", "train.frames=2", "train.iterations=40", "train.lr=1e12",
+            "train.warmup_iters=0", "train.clip_grad_norm=0", "train.checkpoint_every=1000"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "lower train.lr" in err.splitlines()[-1]
 
 
 def test_debug_shows_the_traceback(world, tmp_path, capsys):

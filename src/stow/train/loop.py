@@ -141,8 +141,13 @@ def checkpoint_iteration(run: Path) -> int | None:
 def load_checkpoint(run: Path, step: TrainingStep, optimizer, scheduler, scaler) -> int:
     """Restore a run's checkpoint; returns the number of iterations already done."""
     pointer = json.loads((run / POINTER).read_text())
-    tensors = load_file(str(run / "checkpoints" / pointer["weights"]))
-    state = torch.load(run / "checkpoints" / pointer["state"], map_location="cpu", weights_only=True)  # no code runs
+    weights, state_file = run / "checkpoints" / pointer["weights"], run / "checkpoints" / pointer["state"]
+    try:
+        tensors = load_file(str(weights))
+        state = torch.load(state_file, map_location="cpu", weights_only=True)  # no code runs
+    except Exception as e:  # safetensors, zip and unpickling errors of a damaged file have no common type
+        raise ValueError(f"the checkpoint {weights.name} / {state_file.name} in {run / 'checkpoints'} cannot be read "
+                         f"({str(e).splitlines()[0]}); restore it or start the run afresh in another --out") from e
     try:
         step.model.load_state_dict({k: v for k, v in tensors.items() if not k.startswith(CRITERION_PREFIX)}, strict=True)
         step.criterion.load_state_dict({k[len(CRITERION_PREFIX):]: v for k, v in tensors.items()
@@ -221,6 +226,13 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
     saved = checkpoint_iteration(run)
     if not resume and saved is not None:  # every rank checks, so none waits for a dead one
         raise ValueError(f"{run} already holds a checkpoint; pass --resume to continue it, or choose another --out")
+    resumed_at = saved if resume and saved is not None else 0  # the checkpoint's iteration, restored below
+    # the data is read first, so that a wrong path leaves no run folder behind
+    data = SequenceDataset(cfg.train.data, cfg.train.frames, cfg.train.size, augment=True,
+                           colour_jitter=cfg.train.colour_jitter, rotation_degrees=cfg.train.rotation_degrees,
+                           depth=cfg.model.in_channels == 4, seed=cfg.train.seed + resumed_at, max_videos=cfg.train.sequences)
+    val = (SequenceDataset(cfg.train.val_data, cfg.train.frames, cfg.train.size, depth=cfg.model.in_channels == 4,
+                           seed=cfg.train.seed) if cfg.train.val_data and rank == 0 else None)
     if rank == 0:
         run.mkdir(parents=True, exist_ok=True)
         if not (resume and (run / "config.yaml").exists()):  # a resume keeps the run's own config on record
@@ -242,11 +254,6 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
                     enabled=use_amp or use_bfloat16)
     done = load_checkpoint(run, step, optimizer, scheduler, scaler) if resume and saved is not None else 0
 
-    data = SequenceDataset(cfg.train.data, cfg.train.frames, cfg.train.size, augment=True,
-                           colour_jitter=cfg.train.colour_jitter, rotation_degrees=cfg.train.rotation_degrees,
-                           depth=cfg.model.in_channels == 4, seed=cfg.train.seed + done, max_videos=cfg.train.sequences)
-    val = (SequenceDataset(cfg.train.val_data, cfg.train.frames, cfg.train.size, depth=cfg.model.in_channels == 4,
-                           seed=cfg.train.seed) if cfg.train.val_data and rank == 0 else None)
     sampler = torch.utils.data.DistributedSampler(data, world, rank, seed=cfg.train.seed) if world > 1 else None
     loader = torch.utils.data.DataLoader(data, batch_size=cfg.train.batch_size, shuffle=sampler is None, sampler=sampler,
                                          collate_fn=collate, num_workers=cfg.train.workers,

@@ -3,6 +3,7 @@ frames (or clips) at once: one point-sampling pass and one device-to-host copy p
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from scipy.optimize import linear_sum_assignment
@@ -89,7 +90,9 @@ class HungarianMatcher:
             cost[k, :, : len(g)] = (
                 -self.cost_class * objectness[k] + self.cost_mask * pairwise_bce(p, g) + self.cost_dice * pairwise_dice(p, g)
             )
-        cost = cost.cpu().numpy()
+        # a diverging network's NaN costs would stop scipy; finite stand-ins let the loss show the
+        # divergence, which the training loop then handles (skips under AMP, or stops with advice)
+        cost = np.nan_to_num(cost.cpu().numpy(), nan=1e6, posinf=1e6, neginf=-1e6)
         as_long = dict(dtype=torch.long, device=device)
         for k, (i, n) in enumerate(zip(items, counts)):
             rows, cols = linear_sum_assignment(cost[k, :, :n])
