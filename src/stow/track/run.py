@@ -117,8 +117,8 @@ def read_video(root: Path, video: dict, in_channels: int = 3) -> tuple[list[np.n
     RGB-D (in_channels 4)."""
     paths = [Path(root) / name for name in video["file_names"]]
     images = [read_rgb(p) for p in paths]
-    check_sizes(paths, images)
     if in_channels != 4:
+        check_sizes(paths, images)
         return images, None
     if "depth_file_names" not in video:
         raise ValueError(f"the weights expect RGB-D, but video {video['id']} of {root} lists no depth_file_names")
