@@ -7,6 +7,11 @@
 #
 #   benchmarks/shipped_recipe.sh tabletop rgb     # or: tabletop rgbd | shelf rgb | shelf rgbd
 #
+# On a machine that lost the run folder, carry the run on from weights it left, e.g. the shipped
+# file it produced: STOW_CONTINUE=src/stow/pretrained/tabletop-rgb.safetensors. The whole network
+# starts from that file (train.init_weights) and trains the iterations left of the recipe, with
+# the learning-rate drop at the same total iteration; only the optimiser's moments start afresh.
+#
 # Environment: STOW_DATA (default ~/stow-data), STOW_RUNS (default ~/stow-runs), STOW_WORKERS
 # (generation processes, default 2), STOW_ITERATIONS (default 20000 tabletop, 12000 shelf),
 # STOW_THREADS (torch threads for training, default 1: one core trains, the other stays free for
@@ -30,9 +35,18 @@ stow generate --scene "$scene" --split train --sequences 1000 --frames $frames -
   --out "$train_data" --workers "$workers"
 
 run=$runs/shipped/$scene-$modality
+start=(train.iterations="$iterations" train.lr_steps="[$((iterations * 9 / 10))]")
+if [ -n "${STOW_CONTINUE:-}" ]; then
+  done=$(python -c "import sys; from stow.weights import read_metadata; m = read_metadata(sys.argv[1]); \
+print(m.get('trained_iterations', m.get('iteration', 0)))" "$STOW_CONTINUE")
+  left=$((iterations - done)); drop=$((iterations * 9 / 10 - done))
+  [ $left -gt 0 ] || { echo "$STOW_CONTINUE has had $done of the recipe's $iterations iterations already" >&2; exit 2; }
+  run=$run-from-$done
+  start=(train.init_weights="$(realpath "$STOW_CONTINUE")" train.iterations=$left train.lr_steps="[$((drop > 0 ? drop : 0))]"
+         train.warmup_iters=100)
+fi
 OMP_NUM_THREADS=${STOW_THREADS:-1} stow train --config "$here/configs/cpu-$scene.yaml" --resume \
-  train.data="$train_data" train.val_data="$test_data" train.out="$run" \
-  model.in_channels=$channels train.iterations="$iterations" train.lr_steps="[$((iterations * 9 / 10))]"
+  train.data="$train_data" train.val_data="$test_data" train.out="$run" model.in_channels=$channels "${start[@]}"
 
 python "$here/benchmarks/evaluate_weights.py" --weights "$run/weights.safetensors" --data "$test_data" \
   --sheet "$run/tracked.png" | tee "$run/scores.txt"

@@ -162,3 +162,24 @@ def test_a_run_can_start_from_another_architectures_encoder(tmp_path):
     first = "backbone." + rgbd.backbone.first_conv
     assert (rgbd.state_dict()[first][:, :3] == source_model.state_dict()[first]).all()
     assert (rgbd.state_dict()[first][:, 3] == 0).all()
+
+
+def test_a_run_can_start_from_a_whole_network_and_counts_its_iterations(plain_tabletop_dir, tmp_path):
+    """train.init_weights: fine-tuning, or a long run carried on on another machine from its last weights."""
+    from stow.weights import read_metadata
+
+    first = train(load_config(None, TINY_MODEL + [f"train.data={plain_tabletop_dir}", f"train.out={tmp_path / 'a'}",
+                                                   "train.iterations=3"]), progress=False)
+    start = load_model(first).state_dict()
+    cfg = load_config(None, TINY_MODEL + [f"train.data={plain_tabletop_dir}", f"train.out={tmp_path / 'b'}",
+                                          "train.iterations=2", "train.lr=1e-12", f"train.init_weights={first}"])
+    second = train(cfg, progress=False)
+    assert read_metadata(second)["trained_iterations"] == "5"  # 3 before, 2 here
+    after = load_model(second).state_dict()
+    moved = max(float((after[k].float() - v.float()).abs().max()) for k, v in start.items())
+    assert moved < 1e-6  # every weight started from the file (the decoder too), and a tiny lr keeps it there
+    with pytest.raises(ValueError, match="does not hold this config's network"):
+        train(load_config(None, TINY_MODEL + [f"train.data={plain_tabletop_dir}", f"train.out={tmp_path / 'c'}",
+                                              "model.num_queries=5", f"train.init_weights={first}"]), progress=False)
+    with pytest.raises(ValueError, match="set one of them"):
+        load_config(None, [f"train.init_weights={first}", f"train.init_encoder={first}"])

@@ -88,6 +88,7 @@ class TrainConfig:
     workers: int = 0  # data-loading worker processes
     seed: int = 0
     init_encoder: str | None = None  # a weights file whose backbone and pixel decoder start the run (e.g. the shipped ones)
+    init_weights: str | None = None  # a weights file that starts the whole network: fine-tuning, or carrying a long run on
 
 
 @dataclass
@@ -184,6 +185,9 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
             value = raw
         _apply(config, {section: {name: value}}, f"override {item!r}")
     _check_counts(config.train)
+    if config.train.init_encoder and config.train.init_weights:
+        raise ValueError("train.init_encoder and train.init_weights both start the encoder; set one of them "
+                         "(init_weights starts the whole network)")
     return config
 
 

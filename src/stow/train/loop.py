@@ -32,7 +32,7 @@ from stow.model.backbone import widen_first_conv
 from stow.model.stow import SegmentationNetwork
 from stow.train.losses import STOWCriterion
 from stow.train.video_losses import VideoCriterion, VITACriterion
-from stow.weights import save_weights
+from stow.weights import read_metadata, save_weights
 
 POINTER = "checkpoint.json"
 CRITERION_PREFIX = "criterion."
@@ -71,13 +71,25 @@ def load_encoder(model: SegmentationNetwork, path: str | Path) -> None:
     """Start the backbone and pixel decoder from a weights file (of any architecture with the same
     encoder); the decoder keeps its fresh initialisation. RGB weights can start an RGB-D network:
     the depth channel of the first convolution starts at zero, as from ImageNet."""
+    _load_part(model, path, ENCODER_PREFIXES, "encoder", "match model.backbone, hidden_dim and mask_dim")
+
+
+def load_network(model: SegmentationNetwork, path: str | Path) -> None:
+    """Start every weight of the network from a weights file (fine-tuning, or a long run carried on
+    from its last shipped weights); RGB weights can start an RGB-D network as in `load_encoder`."""
+    _load_part(model, path, ("",), "network", "use the model section the file was trained with "
+               "(its metadata's model_config)")
+
+
+def _load_part(model: SegmentationNetwork, path: str | Path, prefixes: tuple[str, ...], part: str, hint: str) -> None:
+    read_metadata(path)  # a clear error for a missing or foreign file
     tensors = load_file(str(path))
-    own = {k: v for k, v in model.state_dict().items() if k.startswith(ENCODER_PREFIXES)}
+    own = {k: v for k, v in model.state_dict().items() if k.startswith(prefixes)}
     widen_first_conv(tensors, "backbone." + model.backbone.first_conv, model.cfg.in_channels)
     misfit = [k for k, v in own.items() if k not in tensors or tensors[k].shape != v.shape]
     if misfit:
-        raise ValueError(f"{path} does not hold this config's encoder ({len(misfit)} of {len(own)} tensors missing "
-                         f"or of another shape, e.g. {misfit[0]}); match model.backbone, hidden_dim and mask_dim")
+        raise ValueError(f"{path} does not hold this config's {part} ({len(misfit)} of {len(own)} tensors missing "
+                         f"or of another shape, e.g. {misfit[0]}); {hint}")
     model.load_state_dict({**model.state_dict(), **{k: tensors[k] for k in own}})
 
 
@@ -113,8 +125,16 @@ def _to(targets: list, device: torch.device) -> list:
 
 
 def _info(cfg: Config, iteration: int) -> dict[str, str]:
-    """Weights-file metadata: what a tracker needs besides the network (its input size)."""
-    return {"iteration": str(iteration), "input_size": f"{cfg.train.size[0]}x{cfg.train.size[1]}"}
+    """Weights-file metadata: what a tracker needs besides the network (its input size), and how
+    many iterations the weights have had, counting those of the file in train.init_weights."""
+    before = _trained_iterations(cfg.train.init_weights) if cfg.train.init_weights else 0
+    return {"iteration": str(iteration), "trained_iterations": str(before + iteration),
+            "input_size": f"{cfg.train.size[0]}x{cfg.train.size[1]}"}
+
+
+def _trained_iterations(path: str | Path) -> int:
+    metadata = read_metadata(path)  # files from before trained_iterations count their own run only
+    return int(metadata.get("trained_iterations", metadata.get("iteration", 0)))
 
 
 def save_checkpoint(run: Path, step: TrainingStep, cfg: Config, optimizer, scheduler, scaler, iteration: int) -> None:
@@ -242,6 +262,8 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
     model = build_model(cfg.model)
     if cfg.train.init_encoder:
         load_encoder(model, cfg.train.init_encoder)  # a resumed run's checkpoint overrides it below
+    if cfg.train.init_weights:
+        load_network(model, cfg.train.init_weights)
     model = model.to(device)
     criterion = build_criterion(cfg).to(device)
     step = TrainingStep(model, criterion)
