@@ -7,11 +7,14 @@ arms are the shipped recipe's own long runs (benchmarks/shipped_recipe.sh), read
 the weights they keep every 2,000 iterations (their learning rate drops only at 90% of the run);
 those kept weights also give accuracy against steps. The 1,000-sequence training set and the test
 set are the recipe's (run it first); the plain-look set is generated here when missing. Runs resume
-where they stopped, and each weights file is scored once (the figures are stored beside it), so the
-study runs a few arms at a time, across sessions:
+where they stopped, and each weights file is scored once. Its figures go into
+docs/results/study-SCENE.json, in the repository, so that they outlive the machine that made them and
+the study runs a few arms at a time, across sessions and machines. Steps count every iteration the
+weights have had (their `trained_iterations`), also across a recipe run carried on elsewhere
+(STOW_CONTINUE in shipped_recipe.sh):
 
     python benchmarks/data_study.py --scene tabletop --arms size-60 size-250 plain-250
-    python benchmarks/data_study.py --scene tabletop --report docs/study-tabletop.md   # stored figures only
+    python benchmarks/data_study.py --scene tabletop --report docs/study-tabletop.md   # recorded figures only
 
 Tracking and scoring use `stow track`'s tracker and `stow eval`'s metrics.
 """
@@ -24,7 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 FRAMES = {"tabletop": 15, "shelf": 5}
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+REPOSITORY = Path(__file__).resolve().parents[1]
+CONFIGS = REPOSITORY / "configs"
 STUDY_ITERATIONS = 4000
 
 
@@ -81,7 +85,8 @@ def ensure_dataset(root: Path, scene: str, key: str, workers: int) -> Path:
 
 
 def score(weights: Path, test: Path) -> dict:
-    """Video AP figures and image AP of `weights` on the test set, stored beside the weights."""
+    """Video AP figures and image AP of `weights` on the test set (stored beside the weights, so a
+    rerun does not track again)."""
     from stow.data import ytvis
     from stow.eval.evaluate import evaluate
     from stow.track.run import load_tracker, track_dataset
@@ -96,12 +101,38 @@ def score(weights: Path, test: Path) -> dict:
     return figures
 
 
-def arm_path(arm: Arm, args: argparse.Namespace) -> Path:
-    """Where an arm's weights after STUDY_ITERATIONS steps are (or will be)."""
-    if arm.shipped_run:
-        run = args.runs / "shipped" / f"{args.scene}-{arm.shipped_run}"
-        return run / "weights" / f"{STUDY_ITERATIONS:07d}.safetensors"
-    return args.runs / "study" / args.scene / arm.name / "weights.safetensors"
+def record_path(scene: str) -> Path:
+    return REPOSITORY / "docs" / "results" / f"study-{scene}.json"
+
+
+def read_record(scene: str) -> dict:
+    path = record_path(scene)
+    record = json.loads(path.read_text()) if path.is_file() else {}
+    return {"arms": record.get("arms", {}), "steps": record.get("steps", {})}
+
+
+def write_record(scene: str, section: str, key: str, figures: dict) -> None:
+    """Add one arm's or one step's figures to the study's record in the repository."""
+    from stow.data import ytvis
+
+    record = read_record(scene)
+    record[section][key] = figures
+    record["steps"] = dict(sorted(record["steps"].items(), key=lambda item: int(item[0])))
+    ytvis.write_json_atomic(record_path(scene), record)
+
+
+def kept_weights(args: argparse.Namespace, modality: str) -> dict[int, Path]:
+    """The weights a shipped-recipe run keeps, by the iterations they have had, over the run and any
+    carried-on part of it (folders SCENE-MODALITY and SCENE-MODALITY-from-K)."""
+    from stow.weights import read_metadata
+
+    shipped = args.runs / "shipped"
+    folders = [shipped / f"{args.scene}-{modality}", *shipped.glob(f"{args.scene}-{modality}-from-*")]
+    kept = {}
+    for weights in sorted(w for folder in folders for w in (folder / "weights").glob("*.safetensors")):
+        metadata = read_metadata(weights)
+        kept[int(metadata.get("trained_iterations", metadata["iteration"]))] = weights
+    return kept
 
 
 def arm_weights(arm: Arm, args: argparse.Namespace) -> Path | None:
@@ -112,15 +143,16 @@ def arm_weights(arm: Arm, args: argparse.Namespace) -> Path | None:
     from stow.config import load_config
     from stow.train.loop import checkpoint_iteration, train
 
-    weights = arm_path(arm, args)
     if arm.shipped_run:
-        recorded = weights.parents[1] / "config.yaml"
-        if recorded.is_file() and min(yaml.safe_load(recorded.read_text())["train"]["lr_steps"]) < STUDY_ITERATIONS:
+        weights = kept_weights(args, arm.shipped_run).get(STUDY_ITERATIONS)
+        recorded = weights.parents[1] / "config.yaml" if weights else None
+        if recorded and min(yaml.safe_load(recorded.read_text())["train"]["lr_steps"]) < STUDY_ITERATIONS:
             raise SystemExit(f"{recorded}: its learning rate drops before {STUDY_ITERATIONS} iterations, unlike the "
                              "other arms'; give the recipe more iterations")
-        return weights if weights.is_file() else None
+        return weights
+    run = args.runs / "study" / args.scene / arm.name
+    weights = run / "weights.safetensors"
     if not weights.is_file():
-        run = weights.parent
         data = ensure_dataset(args.data_root, args.scene, arm.data, args.workers)
         overrides = [f"train.data={data}", "train.val_data=null", f"train.out={run}",
                      f"train.iterations={STUDY_ITERATIONS}", f"train.lr_steps=[{10 * STUDY_ITERATIONS}]", *arm.overrides]
@@ -136,7 +168,7 @@ def main() -> None:
     parser.add_argument("--data-root", type=Path, default=Path.home() / "stow-data")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--steps", action="store_true", help="also score the weights the RGB recipe run keeps")
-    parser.add_argument("--report", type=Path, help="write the stored figures as a markdown table and a plot beside it")
+    parser.add_argument("--report", type=Path, help="write the recorded figures as a markdown table and a plot beside it")
     args = parser.parse_args()
     args.runs, args.data_root = args.runs.expanduser(), args.data_root.expanduser()
     by_name = {a.name: a for a in ARMS}
@@ -147,24 +179,21 @@ def main() -> None:
         test = ensure_dataset(args.data_root, args.scene, "test", args.workers)
     for name in args.arms:
         weights = arm_weights(by_name[name], args)
-        print(name, score(weights, test) if weights else f"not yet: its shipped-recipe run has not reached "
-                                                          f"{STUDY_ITERATIONS} iterations", flush=True)
+        if weights is None:
+            print(name, f"not yet: its shipped-recipe run has not reached {STUDY_ITERATIONS} iterations", flush=True)
+            continue
+        figures = score(weights, test)
+        write_record(args.scene, "arms", name, figures)
+        print(name, figures, flush=True)
     if args.steps:
-        for weights in sorted((args.runs / "shipped" / f"{args.scene}-rgb" / "weights").glob("*.safetensors")):
-            print("steps", int(weights.stem), score(weights, test), flush=True)
+        for iterations, weights in kept_weights(args, "rgb").items():
+            figures = score(weights, test)
+            write_record(args.scene, "steps", str(iterations), figures)
+            print("steps", iterations, figures, flush=True)
     if args.report:
-        write_report(args.report, args.scene, {a.name: stored_scores(arm_path(a, args)) for a in ARMS},
-                     steps_scores(args))
-
-
-def stored_scores(weights: Path) -> dict | None:
-    stored = weights.with_suffix(".scores.json")
-    return json.loads(stored.read_text()) if stored.is_file() else None
-
-
-def steps_scores(args: argparse.Namespace) -> dict[int, dict]:
-    kept = sorted((args.runs / "shipped" / f"{args.scene}-rgb" / "weights").glob("*.safetensors"))
-    return {int(w.stem): stored_scores(w) for w in kept if stored_scores(w)}
+        record = read_record(args.scene)
+        write_report(args.report, args.scene, {a.name: record["arms"].get(a.name) for a in ARMS},
+                     {int(k): v for k, v in record["steps"].items()})
 
 
 def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: dict[int, dict]) -> None:
