@@ -102,6 +102,18 @@ def cmd_show(args) -> int:
     return 0
 
 
+def cmd_import(args) -> int:
+    from stow.data.check import check_dataset
+    from stow.data.import_labelme import import_labelme
+
+    path = import_labelme(args.dir, args.out)
+    summary = check_dataset(args.out, progress=False)
+    print(f"wrote {path} ({args.format} files of {args.dir}): valid")
+    for line in summary.lines():
+        print("  " + line)
+    return 0
+
+
 def cmd_merge(args) -> int:
     from stow.sim.generate import merge
 
@@ -111,12 +123,14 @@ def cmd_merge(args) -> int:
 
 def cmd_demo(args) -> int:
     """Make a small dataset of each scene (unseen test objects), check it and draw it; then track
-    the first tabletop sequence with the shipped weights and draw the tracks."""
+    the first tabletop sequence with the shipped weights, draw the tracks and write report.html."""
     from stow.data import ytvis
     from stow.data.check import check_dataset
     from stow.pretrained import weights_for_data
     from stow.sim.generate import GenerateConfig, generate
-    from stow.track.run import load_tracker, read_video
+    from stow.eval.evaluate import evaluate
+    from stow.track.report import ReportSequence, write_report
+    from stow.track.run import load_tracker, read_video, results_entries
     from stow.viz import contact_sheet, save_png, tracks_sheet
 
     annotations = {}
@@ -135,6 +149,13 @@ def cmd_demo(args) -> int:
     tracks = tracker.track(images, depths)
     sheet = save_png(args.out / "tabletop-tracked.png", tracks_sheet(images, tracks))
     print(f"tracked the tabletop sequence with the shipped weights {weights.name}: {len(tracks)} tracks -> {sheet}")
+    video = annotations["tabletop"]["videos"][0]
+    gt = {**annotations["tabletop"], "videos": [video],
+          "annotations": [a for a in annotations["tabletop"]["annotations"] if a["video_id"] == video["id"]]}
+    report = write_report(args.out / "report.html", [ReportSequence("tabletop video 1", images, tracks)],
+                          [("weights", str(weights)), ("data", str(args.out / "tabletop"))],
+                          evaluate(gt, results_entries(tracks, video["id"])), "its generated ground truth")
+    print(f"report of the tracking, with its scores: {report}")
     return 0
 
 
@@ -165,6 +186,8 @@ def _shipped_weights_for_track(args) -> Path:
 
 
 def cmd_track(args) -> int:
+    import shlex
+
     from stow.track.run import load_tracker, track_dataset, track_frames
 
     if (args.input is None) == (args.data is None):
@@ -191,11 +214,16 @@ def cmd_track(args) -> int:
 
         print(f"tracking with the shipped {describe(args.scene, tracker.model.cfg.in_channels == 4)} weights "
               f"{args.weights.name}")
+    details = [("command", shlex.join(["stow", *args.argv])), ("weights", str(args.weights))]
     if args.data is not None:
-        print(f"wrote {track_dataset(tracker, args.data, args.out, progress=not args.quiet)}")
+        results = track_dataset(tracker, args.data, args.out, progress=not args.quiet, labelme=args.labelme,
+                                gt=args.gt, report_videos=args.report_videos, details=details)
+        print(f"wrote {results}{', labelme/' if args.labelme else ''} and {args.out / 'report.html'}")
     else:
-        tracks = track_frames(tracker, args.input, args.out, args.depth)
-        print(f"wrote {args.out / 'results.json'}, masks/ and overlays/: {len(tracks)} tracks")
+        tracks = track_frames(tracker, args.input, args.out, args.depth, labelme=args.labelme, gt=args.gt,
+                              details=details)
+        print(f"wrote {args.out / 'results.json'}, masks/, overlays/{', labelme/' if args.labelme else ''} and "
+              f"{args.out / 'report.html'}: {len(tracks)} tracks")
     return 0
 
 
@@ -263,6 +291,13 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--similarity", choices=["max", "latest"], default="max",
                        help="trajectory similarity: max over members (paper) or latest member (public code)")
     track.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (auto: cuda when present)")
+    track.add_argument("--labelme", action="store_true",
+                       help="also write labelme/: each frame and its tracks as labelme polygons (identity = track id "
+                            "as the group id), to correct in labelme and read back with stow data import labelme")
+    track.add_argument("--gt", type=Path, help="ground-truth annotations (of the --input sequence, or of the --data "
+                                               "dataset): report.html then shows the run's AP and HOTA")
+    track.add_argument("--report-videos", type=int, default=3,
+                       help="with --data: how many videos report.html pictures (default 3; scores cover all)")
     track.add_argument("--quiet", action="store_true")
     track.set_defaults(func=cmd_track)
 
@@ -292,7 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("overrides", nargs="*", help="config overrides for every method, e.g. train.frames=3")
     bench.set_defaults(func=cmd_benchmark)
 
-    data = sub.add_parser("data", help="check, draw or merge datasets").add_subparsers(dest="data_command", required=True)
+    data = sub.add_parser("data", help="check, draw, merge or import datasets").add_subparsers(dest="data_command", required=True)
     check = data.add_parser("check", help="validate a YouTube-VIS dataset folder and summarise it")
     check.add_argument("dir", type=Path)
     check.add_argument("--annotations", type=Path, help="annotations file (default: DIR/annotations.json)")
@@ -311,6 +346,12 @@ def build_parser() -> argparse.ArgumentParser:
     merge.add_argument("parts", type=Path, nargs="+")
     merge.add_argument("--out", type=Path, required=True)
     merge.set_defaults(func=cmd_merge)
+    imports = data.add_parser("import", help="make a dataset of frames labelled in another tool (labelme)")
+    imports.add_argument("format", choices=["labelme"], help="the labelling tool whose files DIR holds")
+    imports.add_argument("dir", type=Path, help="one labelme JSON per frame (a sequence, in name order), or one "
+                                                "sub-folder of them per sequence; identity = (label, group_id)")
+    imports.add_argument("--out", type=Path, required=True, help="the dataset folder to write (frames are copied)")
+    imports.set_defaults(func=cmd_import)
     return parser
 
 

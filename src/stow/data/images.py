@@ -7,6 +7,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}  # what stow reads as frames
+
 
 def imread(path: str | Path, flags: int) -> np.ndarray | None:
     """cv2.imread, with OpenCV's refusals (an image over its pixel limit) as one error naming the file."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import glob
 import json
+import shutil
 from pathlib import Path
 
 import cv2
@@ -12,14 +13,14 @@ from tqdm import tqdm
 
 from stow.baselines.video_queries import VideoQueryTracker
 from stow.data import ytvis
-from stow.data.images import read_depth, read_rgb
+from stow.data.images import IMAGE_SUFFIXES, read_depth, read_rgb
+from stow.data.labelme import frame_shapes, label_file_json, write_label_file
+from stow.eval.evaluate import evaluate
 from stow.fileio import atomic_write_text, replace_folder
+from stow.track.report import ReportSequence, write_report
 from stow.track.tracker import Track, Tracker
 from stow.viz import frame_masks, overlay, save_png
 from stow.weights import input_size, load_model
-
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
-
 
 def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker | VideoQueryTracker:
     """A tracker for a weights file, at the input size the network was trained with: STOW's
@@ -76,7 +77,31 @@ def check_sizes(paths: list[Path], images: list[np.ndarray], depth_paths: list[P
                              f"{images[0].shape[1]}x{images[0].shape[0]}; give depth aligned to the colour frames")
 
 
-TRACK_OUTPUT = {"results.json", "frames.json", "masks", "overlays"}
+def write_labelme(folder: Path, paths: list[Path], images: list[np.ndarray], tracks: list[Track]) -> None:
+    """FOLDER/NNN.json: frame NNN's tracked masks as labelme polygons (identity = track id, as the group
+    id), beside a copy of the frame, so that `labelme FOLDER` opens them for correcting and
+    `stow data import labelme FOLDER` reads the corrections back."""
+    folder.mkdir(parents=True, exist_ok=True)
+    scores = {track.id: track.score for track in tracks}
+    for t, (path, image) in enumerate(zip(paths, images)):
+        name = f"{t:03d}{path.suffix.lower()}"
+        shutil.copyfile(path, folder / name)
+        shapes = frame_shapes(frame_masks(tracks, t), scores)
+        write_label_file(folder / f"{t:03d}.json", label_file_json(shapes, name, *image.shape[:2]))
+
+
+def ground_truth_video(gt: Path, frames: int) -> dict:
+    """The one video of a ground-truth file for a single tracked sequence, of as many frames."""
+    videos = ytvis.load(gt).get("videos") if gt.is_file() else None
+    if not isinstance(videos, list) or len(videos) != 1 or not isinstance(videos[0], dict):
+        raise ValueError(f"--gt {gt}: with --input, give the annotations file of that one sequence (a YouTube-VIS "
+                         "file with one video), e.g. one made by stow data import")
+    if videos[0].get("length") != frames:
+        raise ValueError(f"--gt {gt}: its video has {videos[0].get('length')} frames, but --input has {frames}")
+    return videos[0]
+
+
+TRACK_OUTPUT = {"results.json", "frames.json", "masks", "overlays", "labelme", "report.html"}
 
 
 def check_output_folder(out: Path) -> None:
@@ -90,7 +115,10 @@ def check_output_folder(out: Path) -> None:
                          "give a new folder or one of an earlier stow track")
 
 
-def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | None = None) -> list[Track]:
+def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | None = None, labelme: bool = False,
+                 gt: Path | None = None, details: list[tuple[str, str]] = ()) -> list[Track]:
+    """Track one sequence of frames into OUT: results.json, masks/, overlays/, frames.json, report.html
+    (scored against `gt`, the annotations of this sequence, when given) and, with `labelme`, labelme/."""
     paths = frame_paths(source)
     images = [read_rgb(p) for p in paths]
     depth_paths, depths = [], None
@@ -101,12 +129,20 @@ def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | N
         depths = [read_depth(p) for p in depth_paths]
     check_sizes(paths, images, depth_paths, depths)
     check_output_folder(out)
+    video_id = ground_truth_video(gt, len(paths))["id"] if gt is not None else 1  # before the work
     tracks = tracker.track(images, depths)
+    results = results_entries(tracks, video_id)
+    metrics = evaluate(gt, results) if gt is not None else None
+    about = [*details, ("frames", f"{len(paths)} from {source}"), ("tracks", str(len(tracks)))]
 
     def write(folder: Path) -> None:
-        ytvis.write_json_atomic(folder / "results.json", results_entries(tracks, video_id=1))
+        ytvis.write_json_atomic(folder / "results.json", results)
         write_sequence(folder, images, tracks)
         atomic_write_text(folder / "frames.json", json.dumps([str(p) for p in paths], indent=1))
+        if labelme:
+            write_labelme(folder / "labelme", paths, images, tracks)
+        write_report(folder / "report.html", [ReportSequence(Path(source).name, images, tracks)], about, metrics,
+                     str(gt))
 
     replace_folder(out, write)  # a kill or an error leaves the old output whole, never a mix with stale masks
     return tracks
@@ -129,17 +165,35 @@ def read_video(root: Path, video: dict, in_channels: int = 3) -> tuple[list[np.n
     return images, depths
 
 
-def track_dataset(tracker: Tracker, root: Path, out: Path, progress: bool = True) -> Path:
-    """Track every video of a YouTube-VIS dataset folder into one results file."""
+def track_dataset(tracker: Tracker, root: Path, out: Path, progress: bool = True, labelme: bool = False,
+                  gt: Path | None = None, report_videos: int | None = None, details: list[tuple[str, str]] = ()) -> Path:
+    """Track every video of a YouTube-VIS dataset folder into OUT/results.json; with `labelme`, each
+    video's frames and labelme files into OUT/labelme/VIDEO/; with `report_videos`, OUT/report.html
+    showing that many videos (and the scores of all against `gt`, when given)."""
     data = ytvis.load(Path(root) / "annotations.json")
     if tracker.model.cfg.in_channels == 4 and not ytvis.has_depth(data["videos"]):  # before any work is done
         raise ValueError(f"these weights take RGB-D frames, but videos of {root} list no depth images "
                          "(depth_file_names); use RGB weights")
-    results = []
-    for video in tqdm(data["videos"], desc="tracking", unit="video", disable=not progress):
+    if report_videos is not None and report_videos < 0:
+        raise ValueError(f"--report-videos {report_videos}: give 0 or more videos to show")
+    results, pictured = [], []
+    for k, video in enumerate(tqdm(data["videos"], desc="tracking", unit="video", disable=not progress)):
         images, depths = read_video(root, video, tracker.model.cfg.in_channels)
-        results += results_entries(tracker.track(images, depths), video["id"])
+        tracks = tracker.track(images, depths)
+        results += results_entries(tracks, video["id"])
+        name = str(video.get("name", f"video-{video['id']}"))
+        if labelme:
+            write_labelme(out / "labelme" / str(name), [Path(root) / n for n in video["file_names"]], images, tracks)
+        if report_videos is not None and k < report_videos:
+            pictured.append(ReportSequence(f"{name} (video {video['id']})", images, tracks))
     out.mkdir(parents=True, exist_ok=True)
     path = out / "results.json"
     ytvis.write_json_atomic(path, results)
+    if report_videos is not None:
+        shown = len(pictured)
+        note = "" if shown == len(data["videos"]) else \
+            f"Pictures of the first {shown} of the {len(data['videos'])} videos (--report-videos sets how many)."
+        about = [*details, ("data", f"{len(data['videos'])} videos of {root}"), ("tracks", str(len(results)))]
+        write_report(out / "report.html", pictured, about, evaluate(gt, results) if gt is not None else None, str(gt),
+                     note)
     return path

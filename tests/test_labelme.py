@@ -1,0 +1,193 @@
+"""labelme files in and out: `stow data import labelme` on files laid out as labelme writes them, its
+refusals, and the pre-label round trip `stow track --labelme` -> labelme files -> import."""
+
+from __future__ import annotations
+
+import base64
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+from conftest import tiny_weights
+
+from stow.cli import main
+from stow.data import ytvis
+from stow.data.check import check_dataset
+
+
+def write_as_labelme(path, image_name, height, width, shapes, image_data=None):
+    """A labelme file laid out as labelme 7.9.1 writes one (key order, indent 2, non-ASCII kept);
+    shapes are (label, group_id, shape_type, points)."""
+    payload = {"version": "7.9.1", "flags": {}, "shapes": [
+        {"label": label, "points": [[float(x), float(y)] for x, y in points], "group_id": group, "description": "",
+         "shape_type": kind, "flags": {}, "mask": None} for label, group, kind, points in shapes],
+        "imagePath": image_name, "imageData": image_data, "imageHeight": height, "imageWidth": width}
+    path.write_text(json.dumps(payload, ensure_ascii=False, indent=2), encoding="utf-8")
+
+
+def frames_of(tabletop_dir, folder, count):
+    """`count` rendered frames copied into `folder` as NN.png; their (height, width)."""
+    folder.mkdir(parents=True)
+    video = ytvis.load(tabletop_dir / "annotations.json")["videos"][0]
+    for t, name in enumerate(video["file_names"][:count]):
+        shutil.copy(tabletop_dir / name, folder / f"{t:02d}.png")
+    return video["height"], video["width"]
+
+
+MUG = [(10, 10), (30, 10), (30, 25), (10, 25)]  # integer vertices: the polygon is exactly this box, edges included
+TWO_PARTS = ([(50, 40), (60, 40), (60, 50)], [(70, 40), (80, 40), (80, 50)])
+
+
+def test_import_turns_shapes_into_tracked_objects(tabletop_dir, tmp_path, capsys):
+    """Two sequences in sub-folders; both identity styles ('tasse-é' labels; 'item' + group ids), a
+    rectangle, a circle, an object in two parts, one leaving and one overlapping another."""
+    root = tmp_path / "labelled"
+    height, width = frames_of(tabletop_dir, root / "a", 3)
+    frames_of(tabletop_dir, root / "b", 2)
+    a_frames = [
+        [("tasse-é", None, "polygon", MUG), ("item", 1, "rectangle", [(40, 5), (35, 15)]),
+         ("item", 2, "circle", [(70, 20), (70, 28)])],
+        [("item", 2, "circle", [(70, 20), (70, 28)]), ("tasse-é", None, "polygon", MUG)],  # item 1 has gone
+        [("item", 7, "polygon", TWO_PARTS[0]), ("item", 7, "polygon", TWO_PARTS[1]),
+         ("tasse-é", None, "polygon", MUG), ("item", 2, "rectangle", [(20, 20), (40, 30)])],  # over the mug
+    ]
+    for t, shapes in enumerate(a_frames):
+        write_as_labelme(root / "a" / f"{t:02d}.json", f"{t:02d}.png", height, width, shapes)
+    for t in range(2):
+        write_as_labelme(root / "b" / f"{t:02d}.json", f"{t:02d}.png", height, width,
+                         [("bowl", None, "polygon", [(5, 5), (40, 5), (20, 40)])])
+    out = tmp_path / "dataset"
+    assert main(["data", "import", "labelme", str(root), "--out", str(out)]) == 0
+    assert "valid" in capsys.readouterr().out
+    summary = check_dataset(out, progress=False)
+    assert (summary.videos, summary.frames, summary.objects) == (2, 5, 5)
+    data = ytvis.load(out / "annotations.json")
+    a = {(x["identity"]["label"], x["identity"]["group_id"]): x for x in data["annotations"] if x["video_id"] == 1}
+    assert set(a) == {("tasse-é", None), ("item", 1), ("item", 2), ("item", 7)}
+    masks = {key: [ytvis.decode_mask(s) if s else None for s in x["segmentations"]] for key, x in a.items()}
+
+    mug = np.zeros((height, width), bool)
+    mug[10:26, 10:31] = True
+    assert np.array_equal(masks["tasse-é", None][0], mug) and np.array_equal(masks["tasse-é", None][1], mug)
+    item_2 = np.zeros((height, width), bool)
+    item_2[20:31, 20:41] = True
+    assert np.array_equal(masks["item", 2][2], item_2)  # drawn after the mug, so it wins the overlap
+    assert np.array_equal(masks["tasse-é", None][2], mug & ~item_2)
+    assert [m is None for m in masks["item", 1]] == [False, True, True]
+    box = np.zeros((height, width), bool)
+    box[5:16, 35:41] = True  # corners given in either order, both edges included
+    assert np.array_equal(masks["item", 1][0], box)
+    ys, xs = np.mgrid[:height, :width]
+    distance = np.hypot(xs - 70, ys - 20)  # the circle: centre (70, 20), a rim point 8 pixels below
+    drawn = masks["item", 2][0]
+    assert drawn[distance < 7.5].all() and not drawn[distance > 8.5].any()
+    parts = masks["item", 7][2]
+    assert cv2.connectedComponents(parts.astype(np.uint8))[0] == 3  # background and the two parts of one object
+    video = data["videos"][0]
+    assert video["name"] == "a" and video["file_names"][0] == "videos/a/rgb/00.png"
+    assert (out / video["file_names"][0]).read_bytes() == (root / "a" / "00.png").read_bytes()
+
+    shutil.rmtree(root / "b")
+    (root / "a").rename(tmp_path / "flat")  # one folder of frames: one sequence, named after it
+    assert main(["data", "import", "labelme", str(tmp_path / "flat"), "--out", str(out)]) == 0  # replaces the import
+    assert [v["name"] for v in ytvis.load(out / "annotations.json")["videos"]] == ["flat"]
+
+
+def _one_frame(tmp_path, tabletop_dir, shapes, **changes):
+    root = tmp_path / "labelled"
+    height, width = frames_of(tabletop_dir, root, 1)
+    write_as_labelme(root / "00.json", "00.png", changes.pop("height", height), changes.pop("width", width), shapes,
+                     **changes)
+    return root
+
+
+@pytest.mark.parametrize("case, expected", [
+    ("outside", "outside the 96x72 image"),
+    ("missing image", "which is missing"),
+    ("size", "the labels were made on another image"),
+    ("ambiguous", "not clear whether they are one object or several"),
+    ("line", "covers no area"),
+    ("unlabelled frame", "has no labelme file"),
+    ("mixed layout", "labelme files and sub-folders"),
+    ("foreign out", "not an earlier labelme import"),
+])
+def test_import_refuses_with_one_clear_sentence(case, expected, tabletop_dir, tmp_path, capsys):
+    shapes = [("mug", None, "polygon", MUG)]
+    root = _one_frame(tmp_path, tabletop_dir, {
+        "outside": [("mug", None, "polygon", [(200, 100), (220, 100), (220, 120)])],
+        "ambiguous": [("item", None, "polygon", MUG), ("item", None, "polygon", TWO_PARTS[0])],
+        "line": [("edge", None, "line", [(1, 1), (20, 20)])],
+    }.get(case, shapes), **({"width": 128} if case == "size" else {}))
+    out = tmp_path / "dataset"
+    if case == "missing image":
+        (root / "00.png").unlink()
+    if case == "unlabelled frame":
+        shutil.copy(root / "00.png", root / "01.png")
+    if case == "mixed layout":
+        frames_of(tabletop_dir, root / "sequence", 1)
+        write_as_labelme(root / "sequence" / "00.json", "00.png", 72, 96, shapes)
+    if case == "foreign out":
+        out.mkdir()
+        (out / "notes.txt").write_text("mine")
+    assert main(["data", "import", "labelme", str(root), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("stow: error: ") and expected in err and len(err.strip().splitlines()) == 1
+    assert case == "foreign out" or not out.exists()
+
+
+def test_import_accepts_what_is_not_ambiguous(tabletop_dir, tmp_path):
+    """One identity twice in a frame is fine with a group id (parts of one object) or as the same
+    drawing twice; an embedded image (imageData) stands in for a missing file, as in labelme."""
+    root = _one_frame(tmp_path, tabletop_dir, [("item", None, "polygon", MUG), ("item", None, "polygon", MUG),
+                                               ("item", 4, "polygon", TWO_PARTS[0]),
+                                               ("item", 4, "polygon", TWO_PARTS[1])])
+    payload = json.loads((root / "00.json").read_text())
+    payload["imageData"] = base64.b64encode((root / "00.png").read_bytes()).decode("ascii")
+    (root / "00.json").write_text(json.dumps(payload, indent=2))
+    image = (root / "00.png").read_bytes()
+    (root / "00.png").unlink()
+    assert main(["data", "import", "labelme", str(root), "--out", str(tmp_path / "dataset")]) == 0
+    data = ytvis.load(tmp_path / "dataset/annotations.json")
+    assert len(data["annotations"]) == 2
+    assert (tmp_path / "dataset" / data["videos"][0]["file_names"][0]).read_bytes() == image
+
+
+def test_tracked_masks_come_back_through_labelme(tabletop_dir, tmp_path):
+    """Pre-labelling: the labelme files of `stow track --labelme`, imported, give back every tracked mask."""
+    weights = tiny_weights(tmp_path / "w.safetensors")
+    height, width = frames_of(tabletop_dir, tmp_path / "frames", 6)
+    out = tmp_path / "tracked"
+    assert main(["track", "--weights", str(weights), "--input", str(tmp_path / "frames"), "--out", str(out),
+                 "--labelme", "--score-threshold", "0", "--quiet"]) == 0
+    written = json.loads((out / "labelme/000.json").read_text(encoding="utf-8"))
+    assert list(written) == ["version", "flags", "shapes", "imagePath", "imageData", "imageHeight", "imageWidth"]
+    assert list(written["shapes"][0]) == ["label", "points", "group_id", "description", "shape_type", "flags", "mask"]
+    assert written["imageData"] is None and (written["imageHeight"], written["imageWidth"]) == (height, width)
+    assert (out / "labelme" / written["imagePath"]).read_bytes() == (tmp_path / "frames/00.png").read_bytes()
+
+    assert main(["data", "import", "labelme", str(out / "labelme"), "--out", str(tmp_path / "dataset")]) == 0
+    imported = {a["identity"]["group_id"]: a for a in ytvis.load(tmp_path / "dataset/annotations.json")["annotations"]}
+    compared = 0
+    for t in range(6):
+        ids = cv2.imread(str(out / f"masks/{t:03d}.png"), cv2.IMREAD_UNCHANGED)
+        for track_id in set(np.unique(ids)) - {0}:
+            mask = ytvis.decode_mask(imported[track_id]["segmentations"][t])
+            tracked = ids == track_id
+            assert (mask & tracked).sum() / (mask | tracked).sum() >= 0.95
+            compared += 1
+        assert all(a["segmentations"][t] is None for i, a in imported.items() if i not in set(np.unique(ids)))
+    assert compared >= 6
+
+
+def test_tracking_a_dataset_writes_a_labelme_folder_per_video(tabletop_dir, tmp_path):
+    weights = tiny_weights(tmp_path / "w.safetensors")
+    out = tmp_path / "tracked"
+    assert main(["track", "--weights", str(weights), "--data", str(tabletop_dir), "--out", str(out), "--labelme",
+                 "--score-threshold", "0", "--quiet"]) == 0
+    assert main(["data", "import", "labelme", str(out / "labelme"), "--out", str(tmp_path / "dataset")]) == 0
+    results = ytvis.load(out / "results.json")
+    summary = check_dataset(tmp_path / "dataset", progress=False)
+    assert (summary.videos, summary.frames) == (2, 12)
+    assert summary.objects == sum(any(r["segmentations"]) for r in results)
