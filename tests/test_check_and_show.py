@@ -74,6 +74,9 @@ def test_demo_makes_checks_and_draws_both_scenes(tmp_path, capsys):
     for scene in ("tabletop", "shelf"):
         assert f"{scene}: " in out and (tmp_path / f"{scene}.png").stat().st_size > 10_000
         assert (tmp_path / scene / "annotations.json").is_file()
+    report = tmp_path / "report.html"
+    assert f"report of the tracking, with its scores: {report}" in out  # tests/test_report.py opens such pages
+    assert 'id="metrics"' in report.read_text() and 'class="animation"' in report.read_text()
 
 
 def test_generate_flags_reach_the_protocol(tmp_path, capsys):
