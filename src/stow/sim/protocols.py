@@ -120,10 +120,11 @@ class Tabletop:
             repaired.update(bad)
         raise SettleError("could not settle the tabletop scene without interpenetration")
 
-    def frames(self, count: int):
-        """Yield one `FrameEvents` per frame, with the scene settled for that snapshot."""
+    def frames(self, count: int, adding: int | None = None):
+        """Yield one `FrameEvents` per frame, with the scene settled for that snapshot; the first
+        `adding` frames (default objects_needed(count)) each add one object."""
         rng, rates, physics = self.rng, self.rates, self.physics
-        n_add = self.objects_needed(count)
+        n_add = self.objects_needed(count) if adding is None else adding
         for t in range(count):
             events = FrameEvents()
             present = [int(i) for i in np.flatnonzero(physics.active)]
@@ -167,9 +168,10 @@ class ShelfBin:
 
     FRONT_SHARE = 0.4  # chance that a new or relocated object goes in front of a taller one
 
-    def __init__(self, physics: Physics, room: Room, rng: np.random.Generator, rates: EventRates):
+    def __init__(self, physics: Physics, room: Room, rng: np.random.Generator, rates: EventRates,
+                 capacity: int | None = None):
         self.physics, self.room, self.rng, self.rates = physics, room, rng, rates
-        self.capacity = int(rng.integers(3, 6))  # the paper's 3 to 5 objects per bin
+        self.capacity = int(rng.integers(3, 6)) if capacity is None else capacity  # the paper's 3 to 5 objects per bin
         self.slots: list[list[int]] = []  # left to right; each slot back to front
         self.rotation: dict[int, np.ndarray] = {}
         self.gap: dict[int, float] = {}  # space left of a slot's back object
@@ -294,10 +296,13 @@ class ShelfBin:
         """Stow the first unused object that fits, in the order of `unused`; None if none fits."""
         return next((i for i in list(self.unused) if self._stow(i)), None)
 
-    def frames(self, count: int):
+    def frames(self, count: int, fill_first: bool = True):
+        """Yield one `FrameEvents` per frame. The first frame shows the bin filled until nearly full,
+        or with `fill_first=False` holding one object, as when each stow is photographed."""
         rng, rates = self.rng, self.rates
         first = FrameEvents()
-        while len(self.stowed) < max(3, self.capacity - 1) and (added := self._stow_next()) is not None:
+        while (len(self.stowed) < (max(3, self.capacity - 1) if fill_first else 1)
+               and (added := self._stow_next()) is not None):
             first.added.append(added)  # fill until nearly full
         if not first.added:
             raise ValueError(

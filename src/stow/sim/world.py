@@ -238,6 +238,19 @@ def build_model(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, w
     """Compile the sequence's world: room, occluder, and one parked body per object in `pool`;
     its offscreen buffer holds both the `width` x `height` renders and the coarse visibility ones.
     Without an `appearance` it has the plain look."""
+    return mujoco.MjModel.from_xml_string(*world_xml(room, pool, rng, width, height, appearance))
+
+
+def world_spec(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, width: int, height: int,
+               appearance: Appearance | None = None) -> mujoco.MjSpec:
+    """build_model's world, not yet compiled, for a caller that adds to it (stow.robot adds a suction cup)."""
+    xml, assets = world_xml(room, pool, rng, width, height, appearance)
+    return mujoco.MjSpec.from_string(xml, assets=assets)
+
+
+def world_xml(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, width: int, height: int,
+              appearance: Appearance | None = None) -> tuple[str, dict[str, bytes]]:
+    """The MJCF text of build_model's world and the files (textures, meshes) it names."""
     assets: dict[str, bytes] = {}
     buffer = f'offwidth="{max(width, 128)}" offheight="{max(height, visibility_height(width, height), 128)}"'
     room_assets, room_body = _room_xml(room, np.random.default_rng(room.surface_seed), assets, appearance)
@@ -265,4 +278,4 @@ def build_model(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, w
         f"<worldbody>{room_body}{occluder_body}{''.join(object_bodies)}</worldbody>"
         "</mujoco>"
     )
-    return mujoco.MjModel.from_xml_string(xml, assets)
+    return xml, assets
