@@ -1,7 +1,7 @@
 """Configuration as plain dataclasses, loaded from YAML and overridable with key=value strings.
 
-A config file (see configs/) has up to three sections, `model`, `loss` and `train`, whose keys
-are the fields below; anything missing takes the default. `key=value` overrides use dotted names
+A config file (see configs/) has up to four sections, `model`, `loss`, `train` and `tracker`, whose
+keys are the fields below; anything missing takes the default. `key=value` overrides use dotted names
 (`train.lr=3e-4`, `model.multi_frame=false`) and YAML syntax for values.
 """
 
@@ -92,10 +92,19 @@ class TrainConfig:
 
 
 @dataclass
+class TrackerConfig:
+    """How the trackers run a network; written into every weights file (metadata "tracker"), so the
+    settings a network was trained for travel with it. A file without them gets these defaults."""
+
+    window: int = 8  # multi-frame attention spans at most this many frames (docs/benchmarks.md: its video AP)
+
+
+@dataclass
 class Config:
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -140,12 +149,15 @@ def _coerce_number(section_name: str, name: str, number: type, value):
     return number(as_float)
 
 
+SECTIONS = ("model", "loss", "train", "tracker")
+
+
 def _apply(config: Config, sections, where: str) -> Config:
     if not isinstance(sections, dict):
-        raise ValueError(f"{where} must map the sections model, loss and train to their keys")
+        raise ValueError(f"{where} must map the sections model, loss, train and tracker to their keys")
     for section_name, values in sections.items():
-        if section_name not in ("model", "loss", "train"):
-            raise ValueError(f"{where}: unknown config section {section_name!r}; use model, loss or train")
+        if section_name not in SECTIONS:
+            raise ValueError(f"{where}: unknown config section {section_name!r}; use model, loss, train or tracker")
         if not isinstance(values, (dict, type(None))):
             raise ValueError(f"{where}: section {section_name} must be a mapping of keys to values")
         section = getattr(config, section_name)
@@ -160,6 +172,18 @@ def _apply(config: Config, sections, where: str) -> Config:
 def model_config(values, where: str) -> ModelConfig:
     """A ModelConfig from a mapping (a weights file's metadata), each value checked as in a config file."""
     return _apply(Config(), {"model": values}, where).model
+
+
+def tracker_config(values, where: str) -> TrackerConfig:
+    """A TrackerConfig from a mapping (a weights file's metadata), each value checked as in a config file."""
+    tracker = _apply(Config(), {"tracker": values}, where).tracker
+    _check_tracker(tracker, where)
+    return tracker
+
+
+def _check_tracker(tracker: TrackerConfig, where: str) -> None:
+    if tracker.window < 1:
+        raise ValueError(f"{where}: tracker.window must be at least 1 frame, not {tracker.window}")
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
@@ -185,6 +209,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
             value = raw
         _apply(config, {section: {name: value}}, f"override {item!r}")
     _check_counts(config.train)
+    _check_tracker(config.tracker, "config")
     if config.train.init_encoder and config.train.init_weights:
         raise ValueError("train.init_encoder and train.init_weights both start the encoder; set one of them "
                          "(init_weights starts the whole network)")

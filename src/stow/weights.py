@@ -11,7 +11,7 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
-from stow.config import ModelConfig, model_config
+from stow.config import ModelConfig, TrackerConfig, model_config, tracker_config
 from stow.fileio import atomic_write
 
 
@@ -49,6 +49,18 @@ def input_size(path: str | Path) -> tuple[int, int]:
     if width < 1 or height < 1:
         raise ValueError(f"weights file {path} has the input size {text!r} in its metadata; both sides must be positive")
     return width, height
+
+
+def tracker_settings(path: str | Path) -> TrackerConfig:
+    """The tracker settings a weights file was written with; the defaults for a file from before them."""
+    text = read_metadata(path).get("tracker")
+    if text is None:
+        return TrackerConfig()
+    try:
+        values = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"weights file {path} has tracker settings that are not valid JSON ({e})") from None
+    return tracker_config(values, f"weights file {path} has tracker settings this version of stow cannot use")
 
 
 def load_model(path: str | Path, device: str | torch.device = "cpu"):

@@ -50,8 +50,9 @@ def run_config(config: Path, method: Method, scene_dir: Path, train_data: Path, 
 
 
 def _comparable(config: dict) -> dict:
-    """A config as YAML reads it back (tuples as lists), less the run folder, which may have moved."""
-    config = yaml.safe_load(yaml.safe_dump(config))
+    """A config's training sections as YAML reads them back (tuples as lists), less the run folder,
+    which may have moved; tracker settings do not change what is trained."""
+    config = yaml.safe_load(yaml.safe_dump({k: config.get(k) for k in ("model", "loss", "train")}))
     config["train"].pop("out", None)
     return config
 

@@ -17,7 +17,7 @@ def attention_mask(mask_logits: Tensor, size: tuple[int, int], nheads: int) -> T
     mask_logits [N, Q, h, w] -> bool [N * nheads, Q, H*W], True = blocked."""
     resized = F.interpolate(mask_logits.detach(), size=size, mode="bilinear", align_corners=False)
     blocked = (resized.sigmoid() < 0.5).flatten(2)
-    blocked[blocked.all(-1)] = False
+    blocked = blocked & ~blocked.all(-1, keepdim=True)  # not an in-place index: ONNX Runtime has no boolean Where
     return blocked.repeat_interleave(nheads, dim=0)
 
 

@@ -1,5 +1,5 @@
 """Multi-scale deformable attention (Deformable DETR) in plain PyTorch: bilinear sampling via
-grid_sample instead of a compiled kernel, so it runs on any device."""
+grid_sample, or a weighted gather, instead of a compiled kernel, so it runs on any device."""
 
 from __future__ import annotations
 
@@ -32,6 +32,51 @@ def ms_deform_attn_sample(
         samples = F.grid_sample(value_l, grid_l, mode="bilinear", padding_mode="zeros", align_corners=False)
         out = out + (samples * weights[:, :, :, level]).sum(-1)  # [N*heads, Dh, Lq]
     return out.view(n, heads * dh, lq).transpose(1, 2).contiguous()
+
+
+def ms_deform_attn_gather(
+    value: Tensor, spatial_shapes: Tensor, level_start_index: Tensor, locations: Tensor, weights: Tensor
+) -> Tensor:
+    """ms_deform_attn_sample as one weighted gather: every sample is four corner rows of a value
+    table, weighted by bilinear x attention weight and summed by embedding_bag.
+
+    Without autograd it is about three times faster than grid_sample, whose per-channel strided
+    reads dominate the pixel decoder's inference; with autograd grid_sample's fused backward wins,
+    and ONNX export takes grid_sample too (ONNX's GridSample; embedding_bag becomes a slow loop).
+    Each level's map is zero-padded by 1 before and 2 after each side, and sample positions are
+    clamped to [-1, size], so every corner falls inside the table and samples outside the map read
+    zeros, as grid_sample's zero padding does, with no bounds test.
+    """
+    n, _, heads, dh = value.shape
+    lq, levels, points = locations.shape[1], locations.shape[3], locations.shape[4]
+    maps, padded_starts, rows_per_batch = [], [], 0
+    for (h, w), start in zip(spatial_shapes.tolist(), level_start_index.tolist()):
+        level = value[:, start:start + h * w].reshape(n, h, w, heads * dh)
+        maps.append(F.pad(level, (0, 0, 1, 2, 1, 2)).flatten(1, 2))
+        padded_starts.append(rows_per_batch)
+        rows_per_batch += (h + 3) * (w + 3)
+    table = torch.cat(maps, 1).reshape(-1, dh)  # row = (batch * tokens + token) * heads + head
+    size_xy = spatial_shapes.flip(-1).to(locations.dtype)[:, None, :]  # [levels, 1, 2] as (W, H)
+    pixels = torch.minimum(locations * size_xy - 0.5, size_xy).clamp_(min=-1.0)  # pixel centres at integers
+    corner = pixels.floor()
+    frac = pixels - corner
+    corner = corner.to(torch.int32) + 1  # top-left corner in padded coordinates
+    index = dict(dtype=torch.int32, device=locations.device)
+    width = (spatial_shapes[:, 1] + 3).to(**index)[:, None]  # padded row length per level
+    token = corner[..., 1] * width + corner[..., 0] + torch.tensor(padded_starts, **index)[:, None]
+    batch = torch.arange(n, **index).view(n, 1, 1, 1, 1) * rows_per_batch
+    head = torch.arange(heads, **index).view(1, 1, heads, 1, 1)
+    top_left = (batch + token) * heads + head  # [N, Lq, heads, levels, points]
+    steps = torch.cat([torch.zeros_like(width), torch.ones_like(width), width, width + 1], -1) * heads
+    rows = top_left[..., None] + steps[:, None, :]  # the four corners: right, below, below right
+    fx, fy = frac[..., 0], frac[..., 1]
+    weight_x = torch.stack([1 - fx, fx], -1)
+    weight_y = torch.stack([1 - fy, fy], -1) * weights[..., None]
+    corner_weights = weight_y[..., :, None] * weight_x[..., None, :]  # same corner order as rows
+    bag = levels * points * 4
+    out = F.embedding_bag(rows.view(-1, bag), table, mode="sum",
+                          per_sample_weights=corner_weights.reshape(-1, bag))
+    return out.view(n, lq, heads * dh)
 
 
 class MSDeformAttn(nn.Module):
@@ -85,4 +130,6 @@ class MSDeformAttn(nn.Module):
         weights = weights.softmax(-1).view(n, lq, self.n_heads, self.n_levels, self.n_points)
         size_xy = spatial_shapes.flip(-1).to(query.dtype)  # offsets are in pixels of each level: (W, H)
         locations = reference_points[:, :, None, :, None, :] + offsets / size_xy[None, None, None, :, None, :]
-        return self.output_proj(ms_deform_attn_sample(value, spatial_shapes, level_start_index, locations, weights))
+        exported = torch.onnx.is_in_onnx_export()  # ONNX has GridSample, but no weighted gather
+        sample = ms_deform_attn_sample if torch.is_grad_enabled() or exported else ms_deform_attn_gather
+        return self.output_proj(sample(value, spatial_shapes, level_start_index, locations, weights))

@@ -20,16 +20,16 @@ from stow.fileio import atomic_write_text, replace_folder
 from stow.track.report import ReportSequence, write_report
 from stow.track.tracker import Track, Tracker
 from stow.viz import frame_masks, overlay, save_png
-from stow.weights import input_size, load_model
+from stow.weights import input_size, load_model, tracker_settings
 
 def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker | VideoQueryTracker:
-    """A tracker for a weights file, at the input size the network was trained with: STOW's
-    associator, or for Mask2Former-video and VITA weights their video queries (which need no
-    association, so the associator's options do not apply)."""
+    """A tracker for a weights file, at the input size the network was trained with and with its
+    tracker settings (an option given here wins): STOW's associator, or for Mask2Former-video and
+    VITA weights their video queries (which need no association, so the associator's options do not apply)."""
     model = load_model(weights, device)
     if model.cfg.architecture != "stow":
         return VideoQueryTracker(model, input_size(weights))
-    return Tracker(model, input_size(weights), **options)
+    return Tracker(model, input_size(weights), **{"window": tracker_settings(weights).window, **options})
 
 
 def frame_paths(source: str) -> list[Path]:

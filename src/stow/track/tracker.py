@@ -1,19 +1,28 @@
 """From images to tracks: run the network, turn each frame's object tokens into masks and
-associate them frame by frame. `Tracker.track` takes a whole sequence (multi-frame attention over
-all of it); `TrackingSession.step` takes one snapshot at a time, for a robot that gets a new image
-after each placement, and attends over the frames seen so far.
+associate them frame by frame. `Tracker.track` takes a whole sequence; `TrackingSession.step`
+takes one snapshot at a time, for a robot that gets a new image after each placement.
+
+Multi-frame attention spans at most `window` frames (the weights' tracker settings): the tracker
+decodes a sequence in consecutive clips of that many frames, the session the most recent frames.
+Identities across clips, and across a session's whole history, come from the trajectory bank. So
+memory is bounded and a session's cost per step stops growing, whatever the length.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+from stow.config import TrackerConfig
 from stow.data.images import network_depth, network_rgb
+from stow.model.stow import FrameFeatures
 from stow.track.associator import Associator, Token, check_thresholds
+
+ENCODE_CHUNK = 4  # frames encoded at once: larger batches leave the cache and gain nothing (docs/benchmarks.md)
 
 
 @dataclass
@@ -72,48 +81,77 @@ def check_stow_network(model) -> None:
                          "stow.baselines.video_queries.VideoQueryTracker (stow track picks it by itself)")
 
 
-def frame_tokens(layer: dict, t: int, image_size: tuple[int, int], delta_score: float) -> list[Token]:
-    """Tokens of frame t above delta_score, each carrying its mask at the original image size.
+def frame_tokens(layer: dict, t: int, image_size: tuple[int, int], delta_score: float,
+                 frame: int | None = None) -> list[Token]:
+    """Tokens of frame t of a decoded clip above delta_score, each carrying its mask at the original
+    image size; `frame` is their frame number in the whole sequence (default t).
 
     Masks are made exclusive as in Mask2Former's instance inference: each pixel goes to the token
     with the highest score x mask probability, if that probability exceeds 0.5; a token that keeps
-    less than half of its own mask was a duplicate and is dropped.
+    less than half of its own mask was a duplicate and is dropped. Only the kept tokens' masks are
+    resized, and all of them are made exclusive and counted at once.
     """
     scores = layer["logits"][0, t].softmax(-1)[:, 0]
     keep = torch.nonzero(scores > delta_score).flatten()
     if keep.numel() == 0:
         return []
-    height, width = image_size
-    probs = F.interpolate(layer["masks"][0, t, keep][None].float(), size=(height, width), mode="bilinear",
-                          align_corners=False)[0].sigmoid()
+    probs = F.interpolate(layer["masks"][0, t, keep][None].float(), size=image_size, mode="bilinear",
+                          align_corners=False)[0].sigmoid_()
     own = probs > 0.5
-    winner = (probs * scores[keep, None, None]).argmax(0)
-    tokens = []
-    for k, q in enumerate(keep.tolist()):
-        exclusive = own[k] & (winner == k)
-        if own[k].sum() == 0 or exclusive.sum() < 0.5 * own[k].sum():
-            continue
-        embedding = layer["track"][0, t, q].float().cpu().numpy()
-        tokens.append(Token(frame=t, score=float(scores[q]), embedding=embedding, payload=exclusive.cpu().numpy()))
-    return tokens
+    winner = first_argmax(probs.mul_(scores[keep, None, None]))
+    exclusive = own & (winner == torch.arange(len(keep), device=winner.device)[:, None, None])
+    own_area, exclusive_area = own.count_nonzero((1, 2)).tolist(), exclusive.count_nonzero((1, 2)).tolist()
+    exclusive, embeddings = exclusive.cpu().numpy(), layer["track"][0, t, keep].float().cpu().numpy()
+    frame = t if frame is None else frame
+    return [Token(frame=frame, score=float(scores[q]), embedding=embeddings[k], payload=exclusive[k])
+            for k, q in enumerate(keep.tolist()) if own_area[k] and exclusive_area[k] >= 0.5 * own_area[k]]
+
+
+def first_argmax(values: torch.Tensor) -> torch.Tensor:
+    """values.argmax(0) (the first index of the largest, as argmax breaks ties) by a running
+    maximum over the few rows, several times faster than argmax's reduction over a leading dimension."""
+    best, index = values[0].clone(), torch.zeros(values.shape[1:], dtype=torch.long, device=values.device)
+    for k in range(1, len(values)):
+        larger = values[k] > best
+        best = torch.where(larger, values[k], best)
+        index.masked_fill_(larger, k)
+    return index
+
+
+def encode(model, frames: torch.Tensor) -> FrameFeatures:
+    """model.encode over frames [T, C, h, w], ENCODE_CHUNK frames at a time."""
+    return FrameFeatures.cat([model.encode(frames[i:i + ENCODE_CHUNK]) for i in range(0, len(frames), ENCODE_CHUNK)])
+
+
+def clips(length: int, window: int) -> list[tuple[int, int, int]]:
+    """(start, stop, first new frame) of each clip that decodes a sequence: consecutive clips of
+    `window` frames; a shorter last clip reaches back to `window` frames and reads out only its new ones."""
+    return [(max(0, min(start, length - window)), min(start + window, length), start)
+            for start in range(0, length, window)]
 
 
 class Tracker:
-    """Segment and track a whole sequence at once."""
+    """Segment and track a whole sequence, in clips of at most `window` frames."""
 
     def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6, delta_match: float = 0.2,
-                 similarity: str = "max"):
+                 similarity: str = "max", window: int = TrackerConfig.window):
         check_stow_network(model)
         check_thresholds(delta_score, delta_match)  # before any frame is read
-        self.model, self.input_size = model.eval(), input_size
+        check_window(window)
+        self.model, self.input_size, self.window = model.eval(), input_size, window
         self.delta_score, self.delta_match, self.similarity = delta_score, delta_match, similarity
 
     @torch.no_grad()
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
-        final = self.model(sequence_input(self.model, images, self.input_size, depths)[None])["layers"][-1]
+        if not images:
+            raise ValueError("track() needs at least one frame")
         associator = Associator(self.delta_score, self.delta_match, self.similarity)
-        for t, image in enumerate(images):
-            associator.step(frame_tokens(final, t, image.shape[:2], self.delta_score))
+        for start, stop, first_new in clips(len(images), self.window):
+            frames = sequence_input(self.model, images[start:stop], self.input_size,
+                                    None if depths is None else depths[start:stop])
+            final = self.model.decode(encode(self.model, frames))["layers"][-1]
+            for t in range(first_new, stop):
+                associator.step(frame_tokens(final, t - start, images[t].shape[:2], self.delta_score, frame=t))
         tracks = []
         for trajectory in associator.trajectories:
             masks = [None] * len(images)
@@ -123,20 +161,28 @@ class Tracker:
         return tracks
 
 
+def check_window(window: int) -> None:
+    if not isinstance(window, int) or window < 1:
+        raise ValueError(f"the multi-frame attention window must be a whole number of frames, at least 1, not {window!r}")
+
+
 class TrackingSession:
     """Online tracking: `step(image)` after each snapshot returns the objects in it with stable ids.
 
-    Each frame's backbone and pixel-decoder features are computed once and cached; the transformer
-    decoder reruns over all frames seen so far, so multi-frame attention sees the whole history.
-    The trajectory bank keeps each past token as it was when its frame was the newest.
+    Each frame's backbone and pixel-decoder features are computed once and kept for the `window`
+    most recent frames; the transformer decoder reruns over those, so the newest frame's queries
+    attend to theirs. The trajectory bank keeps every past token's embedding and score as it was
+    when its frame was the newest (its mask goes to the caller only), for ids over the whole session.
     """
 
     def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6, delta_match: float = 0.2,
-                 similarity: str = "max"):
+                 similarity: str = "max", window: int = TrackerConfig.window):
         check_stow_network(model)
+        check_window(window)
         self.model, self.input_size, self.delta_score = model.eval(), input_size, delta_score
         self.associator = Associator(delta_score, delta_match, similarity)
-        self.features: list = []
+        self.features: deque[FrameFeatures] = deque(maxlen=window)
+        self.frames_seen = 0
         self.frame_size: tuple[int, int] | None = None  # (h, w) of the first frame: a track's masks share one size
 
     @torch.no_grad()
@@ -148,8 +194,11 @@ class TrackingSession:
                                  f"{self.frame_size[1]}x{self.frame_size[0]}; every frame of a sequence must have one size")
         frame = sequence_input(self.model, [image], self.input_size, None if depth is None else [depth])
         self.features.append(self.model.encode(frame))
-        t = len(self.features) - 1
-        final = self.model.decode(self.features, batch=1, frames=len(self.features))["layers"][-1]
-        tokens = frame_tokens(final, t, image.shape[:2], self.delta_score)
+        final = self.model.decode(list(self.features))["layers"][-1]
+        tokens = frame_tokens(final, len(self.features) - 1, image.shape[:2], self.delta_score, frame=self.frames_seen)
+        self.frames_seen += 1
         ids = self.associator.step(tokens)
-        return [SeenObject(id=i, score=tok.score, mask=tok.payload) for i, tok in zip(ids, tokens)]
+        seen = [SeenObject(id=i, score=tok.score, mask=tok.payload) for i, tok in zip(ids, tokens)]
+        for token in tokens:
+            token.payload = None  # the bank needs no masks: a long session's memory stays bounded
+        return seen

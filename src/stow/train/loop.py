@@ -14,6 +14,7 @@ import json
 import math
 import os
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -125,11 +126,12 @@ def _to(targets: list, device: torch.device) -> list:
 
 
 def _info(cfg: Config, iteration: int) -> dict[str, str]:
-    """Weights-file metadata: what a tracker needs besides the network (its input size), and how
-    many iterations the weights have had, counting those of the file in train.init_weights."""
+    """Weights-file metadata: what a tracker needs besides the network (its input size and the
+    tracker settings), and how many iterations the weights have had, counting those of the file in
+    train.init_weights."""
     before = _trained_iterations(cfg.train.init_weights) if cfg.train.init_weights else 0
     return {"iteration": str(iteration), "trained_iterations": str(before + iteration),
-            "input_size": f"{cfg.train.size[0]}x{cfg.train.size[1]}"}
+            "input_size": f"{cfg.train.size[0]}x{cfg.train.size[1]}", "tracker": json.dumps(asdict(cfg.tracker))}
 
 
 def _trained_iterations(path: str | Path) -> int:
