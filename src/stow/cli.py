@@ -255,6 +255,48 @@ def cmd_benchmark(args) -> int:
     return 0
 
 
+def _add_pick(sub) -> None:
+    p = sub.add_parser("pick", help="simulated pick-by-order trials (the paper's robot experiment) for tracking methods")
+    p.add_argument("--scene", choices=["tabletop", "shelf"], required=True)
+    p.add_argument("--method", default="oracle",
+                   help="comma-separated methods, all picking in the same trials: oracle (ground-truth masks), stow, "
+                        "stow-no-mfa (= stow-single-frame), stow-latest-member, minvis, mask2former-video, vita, sift")
+    p.add_argument("--trials", type=int, default=20, help="trials per level")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--level", help="few, packed, rearranged, comma-separated, or all (default)")
+    p.add_argument("--weights", action="append", default=[],
+                   help="METHOD=FILE (repeatable), or FILE for a single learned method; default: the shipped weights "
+                        "of the scene, which exist for stow's own training run only")
+    p.add_argument("--size", type=_size, default=(320, 240), help=SIZE_HELP)
+    p.add_argument("--out", type=Path, help="write OUT/SCENE.json (figures, every attempt) and OUT/SCENE.png (one trial)")
+    p.add_argument("--report", type=Path, help="also put the results of every OUT/*.json into this page's picking "
+                                               "section, e.g. docs/results.md")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_pick)
+
+
+def cmd_pick(args) -> int:
+    import shlex
+
+    from stow.robot.levels import parse_levels
+    from stow.robot.perception import resolve_methods
+    from stow.robot.report import write_pick_report
+    from stow.robot.run import check_arguments, run_picks, summary_lines, write_summary
+
+    if args.report is not None and args.out is None:
+        raise ValueError("--report is written from the results in --out; give --out too")
+    check_arguments(args.trials, args.size, args.out)
+    levels = parse_levels(args.level)
+    methods = resolve_methods(args.method, args.scene, args.weights)
+    summary, picture = run_picks(args.scene, methods, levels, args.trials, args.seed, args.size, progress=not args.quiet)
+    print("\n".join(summary_lines(summary)))
+    if args.out is not None:
+        command = shlex.join(["stow", *(a for a in args.argv if a != "--quiet")])
+        print("wrote " + " and ".join(str(p) for p in write_summary(args.out, summary, picture, command)))
+    if args.report is not None:
+        print(f"wrote {write_pick_report(args.out, args.report)}")
+    return 0
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stow", description="Segment and track unseen objects across discrete frames.")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error, e.g. for a bug report")
@@ -326,6 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quiet", action="store_true")
     bench.add_argument("overrides", nargs="*", help="config overrides for every method, e.g. train.frames=3")
     bench.set_defaults(func=cmd_benchmark)
+
+    _add_pick(sub)
 
     data = sub.add_parser("data", help="check, draw, merge or import datasets").add_subparsers(dest="data_command", required=True)
     check = data.add_parser("check", help="validate a YouTube-VIS dataset folder and summarise it")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 
 from stow.benchmark.methods import METHODS, PAPER_SOURCES
@@ -156,6 +157,14 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
             lines.append(f"- {m['title']}: run `{m['run']}` (`{' '.join(m['overrides']) or 'the config as it is'}`), "
                          f"tracked by `{m['tracker']}`{' with ' + options if options else ''}.")
         lines.append("")
+    lines += kept_sections(report)
     report.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(report, "\n".join(lines))
     return report
+
+
+def kept_sections(report: Path) -> list[str]:
+    """Sections other commands write into the report (`stow pick`'s), between <!-- begin NAME --> and
+    <!-- end NAME --> lines: kept as they are when the benchmark rewrites the rest."""
+    old = report.read_text() if report.is_file() else ""
+    return [m.group(0) + "\n" for m in re.finditer(r"<!-- begin (\S+) -->.*?<!-- end \1 -->", old, re.S)]

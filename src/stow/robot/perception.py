@@ -1,0 +1,118 @@
+"""Which mask each method names for "the object placed k-th", in a trial's last snapshot.
+
+A tracker sees the whole sequence and returns tracks; the robot knows after which snapshot each
+placement was photographed, so the k-th placed object is the track that first appears in that
+snapshot (the highest-scoring one if several do), and its mask in the last snapshot is the answer,
+or none when that track is not seen there, or no track starts there. `oracle` answers from the
+ground truth, which separates perception from grasping.
+
+Learned methods are the benchmark's (stow.benchmark.methods). Only weights of STOW's own training
+run ship (stow.pretrained); the others need the weights of their run, e.g. from `stow benchmark`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from stow.baselines.minvis import MinVIS
+from stow.baselines.sift import SiftTracker
+from stow.baselines.video_queries import VideoQueryTracker
+from stow.benchmark.methods import METHODS, Method
+from stow.pretrained import describe, shipped, weights_for_data
+from stow.robot.trial import VISIBLE_PIXELS, Trial
+from stow.track.tracker import Track, Tracker
+from stow.weights import input_size, load_model
+
+ORACLE = "oracle"
+ALIASES = {"stow-no-mfa": "stow-single-frame"}  # the issue's name for the ablation
+TRACKERS = {"stow": Tracker, "minvis": MinVIS, "sift": SiftTracker, "video_queries": VideoQueryTracker}
+SHIPPED_RUN = "stow"  # the training run whose weights stow ships
+
+
+def method_names() -> list[str]:
+    return [ORACLE, *METHODS, *ALIASES]
+
+
+def newborn_track(tracks: list[Track], frame: int) -> Track | None:
+    """The highest-scoring track first seen in `frame`, or None if no track starts there."""
+    born = [t for t in tracks if next((i for i, m in enumerate(t.masks) if m is not None), None) == frame]
+    return max(born, key=lambda t: (t.score, -t.id), default=None)
+
+
+class Oracle:
+    name = ORACLE
+    weights = None
+
+    def name_target(self, trial: Trial) -> np.ndarray | None:
+        mask = trial.truth == trial.target
+        return mask if mask.sum() >= VISIBLE_PIXELS else None
+
+
+class TrackingMethod:
+    """A benchmark method with its weights, naming the k-th placed object from its tracks."""
+
+    def __init__(self, method: Method, weights: Path, device: str = "cpu"):
+        self.name, self.weights = method.name, Path(weights)
+        self.tracker = TRACKERS[method.tracker](load_model(weights, device), input_size(weights), **method.options)
+
+    def name_target(self, trial: Trial) -> np.ndarray | None:
+        depths = trial.depths if self.tracker.model.cfg.in_channels == 4 else None
+        track = newborn_track(self.tracker.track(trial.images, depths), trial.target_frame)
+        return None if track is None else track.masks[-1]
+
+
+def _missing_weights(method: Method, scene: str) -> str:
+    training = " ".join(method.overrides) or "the scene's config as it is"
+    return (f"--method {method.name} has no shipped weights (stow ships those of STOW's own training run only); pass "
+            f"--weights {method.name}=FILE with the weights of its training run '{method.run}' ({training}), e.g. "
+            f"runs/benchmark/{scene}/{method.run}/weights.safetensors as `stow benchmark --scene {scene}` writes them")
+
+
+def default_weights(method: Method, scene: str) -> Path:
+    """The shipped weights a method uses without --weights: those of its scene, RGB-D where shipped."""
+    if method.run != SHIPPED_RUN:
+        raise ValueError(_missing_weights(method, scene))
+    if not any(s == scene for s, _ in shipped()):
+        present = ", ".join(describe(*key) for key in shipped()) or "none"
+        raise ValueError(f"--method {method.name}: no shipped {scene} weights in this installation (shipped: {present}); "
+                         f"pass --weights {method.name}=FILE, e.g. the weights.safetensors of a `stow train` run on "
+                         f"{scene} data")
+    return weights_for_data(scene, has_depth=True)
+
+
+def parse_weights(items: list[str], learned: list[str]) -> dict[str, Path]:
+    """--weights arguments: METHOD=FILE, or one bare FILE when a single learned method is asked for."""
+    chosen: dict[str, Path] = {}
+    for item in items:
+        name, sep, path = item.partition("=")
+        if not sep:
+            if len(learned) != 1:
+                raise ValueError(f"--weights {item}: with {len(learned)} learned methods, say whose weights these are, "
+                                 "as --weights METHOD=FILE")
+            name, path = learned[0], item
+        name = ALIASES.get(name, name)
+        if name not in learned:
+            raise ValueError(f"--weights {item}: {name!r} is not one of the learned methods asked for "
+                             f"({', '.join(learned) or 'none'})")
+        chosen[name] = Path(path)
+    return chosen
+
+
+def resolve_methods(names: str, scene: str, weights: list[str] = (), device: str = "cpu") -> list:
+    """The methods of a comma-separated list, each with its weights, in the order given; every
+    name and weights file is checked before any is loaded."""
+    asked = [ALIASES.get(n.strip(), n.strip()) for n in names.split(",") if n.strip()]
+    unknown = [n for n in asked if n != ORACLE and n not in METHODS]
+    if unknown or not asked:
+        raise ValueError(f"unknown --method {', '.join(unknown) or '(none given)'}; choose from {', '.join(method_names())}")
+    if len(set(asked)) != len(asked):
+        raise ValueError(f"--method {names} names a method twice")
+    learned = [n for n in asked if n != ORACLE]
+    given = parse_weights(list(weights), learned)
+    files = {n: given.get(n) or default_weights(METHODS[n], scene) for n in learned}
+    for name, path in files.items():
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"--weights for {name}: {path} not found")
+    return [Oracle() if n == ORACLE else TrackingMethod(METHODS[n], files[n], device) for n in asked]
