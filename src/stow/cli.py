@@ -207,8 +207,9 @@ def cmd_track(args) -> int:
     shipped = args.weights is None
     if shipped:
         args.weights = _shipped_weights_for_track(args)
+    window = {} if args.window is None else {"window": args.window}  # default: the weights' tracker settings
     tracker = load_tracker(args.weights, args.device, delta_score=args.score_threshold,
-                           delta_match=args.match_threshold, similarity=args.similarity)
+                           delta_match=args.match_threshold, similarity=args.similarity, **window)
     if shipped:
         from stow.pretrained import describe
 
@@ -235,6 +236,13 @@ def cmd_eval(args) -> int:
     options = {} if args.score_threshold is None else {"score_threshold": args.score_threshold}
     metrics = evaluate(args.gt, args.results, **options)  # the evaluator owns the default threshold
     print(json.dumps(metrics, indent=2) if args.json else format_table(metrics))
+    return 0
+
+
+def cmd_export(args) -> int:
+    from stow.model.onnx_export import export_onnx
+
+    print(f"wrote {export_onnx(args.weights, args.out)}")
     return 0
 
 
@@ -333,6 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--similarity", choices=["max", "latest"], default="max",
                        help="trajectory similarity: max over members (paper) or latest member (public code)")
     track.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (auto: cuda when present)")
+    track.add_argument("--window", type=int, help="frames multi-frame attention spans: the sequence is decoded in "
+                                                  "clips of this many (default: the weights' tracker settings)")
     track.add_argument("--labelme", action="store_true",
                        help="also write labelme/: each frame and its tracks as labelme polygons (identity = track id "
                             "as the group id), to correct in labelme and read back with stow data import labelme")
@@ -350,6 +360,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="tracking metrics keep only predictions scoring at least this (default 0.5; AP ranks them all)")
     ev.add_argument("--json", action="store_true", help="print the figures as JSON (fractions) instead of a table")
     ev.set_defaults(func=cmd_eval)
+
+    export = sub.add_parser("export", help="write a weights file's network as ONNX, for ONNX Runtime (docs/benchmarks.md)")
+    export.add_argument("--weights", type=Path, required=True, help="a STOW weights file")
+    export.add_argument("--out", type=Path, required=True, help="the .onnx file to write")
+    export.set_defaults(func=cmd_export)
 
     bench = sub.add_parser("benchmark", help="train every method of the paper's comparison on one scene, track its "
                                              "test split and write docs/results.md")
