@@ -22,6 +22,7 @@ from stow.track.tracker import Track, Tracker
 from stow.viz import frame_masks, overlay, save_png
 from stow.weights import input_size, load_model, tracker_settings
 
+
 def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker | VideoQueryTracker:
     """A tracker for a weights file, at the input size the network was trained with and with its
     tracker settings (an option given here wins): STOW's associator, or for Mask2Former-video and
@@ -193,7 +194,8 @@ def track_dataset(tracker: Tracker, root: Path, out: Path, progress: bool = True
         shown = len(pictured)
         note = "" if shown == len(data["videos"]) else \
             f"Pictures of the first {shown} of the {len(data['videos'])} videos (--report-videos sets how many)."
-        about = [*details, ("data", f"{len(data['videos'])} videos of {root}"), ("tracks", str(len(results)))]
+        count = len(data["videos"])
+        about = [*details, ("data", f"{count} video{'s' * (count != 1)} of {root}"), ("tracks", str(len(results)))]
         write_report(out / "report.html", pictured, about, evaluate(gt, results) if gt is not None else None, str(gt),
                      note)
     return path
