@@ -169,6 +169,26 @@ def _a_file(d, name="file") -> str:
     return str(d / name)
 
 
+def _gt_of_length(w, d, length) -> list[str]:
+    video = {**w["gt"]["videos"][0], "length": length}
+    return _track(w, d, "--gt", _json(d / "gt.json", {**w["gt"], "videos": [video], "annotations": []}))
+
+
+def _labelme(w, d, shape=None, text=None) -> list[str]:
+    """`stow data import labelme` of one frame whose labelme file holds `shape`, or is `text`."""
+    folder = d / "labelled"
+    folder.mkdir()
+    shutil.copy(w["frames"] / "00.png", folder / "00.png")
+    payload = {"version": "7.9.1", "flags": {}, "shapes": [shape], "imagePath": "00.png", "imageData": None,
+               "imageHeight": 72, "imageWidth": 96}
+    (folder / "00.json").write_text(text if text is not None else json.dumps(payload, indent=2))
+    return ["data", "import", "labelme", str(folder), "--out", str(d / "dataset")]
+
+
+LABELME_SHAPE = {"label": "mug", "points": [[1, 1], [20, 1], [20, 20]], "group_id": None, "description": "",
+                 "shape_type": "polygon", "flags": {}, "mask": None}
+
+
 def _generate(d, *extra) -> list[str]:
     return ["generate", "--scene", "tabletop", "--sequences", "1", "--frames", "2", "--size", "48x36", "--quiet",
             "--out", str(d / "gen"), *extra]
@@ -288,6 +308,26 @@ CASES = {
                                              _a_file(d, "shot.png"), "--out", str(d / "out")], "as an image"),
     "track over-large frame": (_huge_frame, "frames/03.png (pixels <= CV_IO_MAX_IMAGE_PIXELS)"),
     "check over-large frame": (_huge_frame_in_dataset, "rgb/00002.png (pixels <= CV_IO_MAX_IMAGE_PIXELS)"),
+    "track gt of several videos": (lambda w, d: _track(w, d, "--gt", str(w["data"] / "annotations.json")),
+                                   "with --input, give the annotations file of that one sequence"),
+    "track gt of another length": (lambda w, d: _gt_of_length(w, d, 3), "its video has 3 frames, but --input has 6"),
+    "track report videos negative": (lambda w, d: ["track", "--weights", str(w["weights"]), "--data", str(w["data"]),
+                                                   "--out", str(d / "out"), "--report-videos", "-1", "--quiet"],
+                                     "--report-videos -1: give 0 or more"),
+    # stow data import labelme (tests/test_labelme.py has the rest)
+    "labelme not json": (lambda w, d: _labelme(w, d, text="{"), "00.json is not valid JSON"),
+    "labelme not a labelme file": (lambda w, d: _labelme(w, d, text="[]"), "is not a labelme file"),
+    "labelme points not numbers": (lambda w, d: _labelme(w, d, {**LABELME_SHAPE, "points": [[1, "a"], [2, 2], [3, 1]]}),
+                                   "has points that are not a list of [x, y] numbers"),
+    "labelme two-point polygon": (lambda w, d: _labelme(w, d, {**LABELME_SHAPE, "points": [[1, 1], [5, 5]]}),
+                                  "a polygon needs at least 3 points, not 2"),
+    "labelme group id true": (lambda w, d: _labelme(w, d, {**LABELME_SHAPE, "group_id": True}),
+                              "has the group_id True; give a whole number or null"),
+    "labelme label missing": (lambda w, d: _labelme(w, d, {**LABELME_SHAPE, "label": None}),
+                              "every shape needs a text label"),
+    "labelme mask not png": (lambda w, d: _labelme(w, d, {**LABELME_SHAPE, "shape_type": "mask", "mask": "bm90IGEgcG5n",
+                                                          "points": [[1, 1], [5, 5]]}),
+                             "has a mask that is not a base64-encoded PNG"),
     # stow generate
     "generate zero frames": (lambda w, d: _generate(d, "--frames", "0"), "must be at least 1"),
     "generate zero sequences": (lambda w, d: _generate(d, "--sequences", "0"), "must be at least 1"),

@@ -142,8 +142,8 @@ def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | N
         atomic_write_text(folder / "frames.json", json.dumps([str(p) for p in paths], indent=1))
         if labelme:
             write_labelme(folder / "labelme", paths, images, tracks)
-        write_report(folder / "report.html", [ReportSequence(Path(source).name, images, tracks)], about, metrics,
-                     str(gt))
+        name = Path(source).name if Path(source).is_dir() else source  # a folder's name, or the glob
+        write_report(folder / "report.html", [ReportSequence(name, images, tracks)], about, metrics, str(gt))
 
     replace_folder(out, write)  # a kill or an error leaves the old output whole, never a mix with stale masks
     return tracks
