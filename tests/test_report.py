@@ -32,7 +32,8 @@ def browser():
     assert driver_path, "chromium is here but chromedriver is not: apt-get install chromium-driver"
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
-    for argument in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1280,1600"):
+    for argument in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                     "--window-size=1280,1600"):
         options.add_argument(argument)
     driver = webdriver.Chrome(service=Service(driver_path), options=options)  # a path given: nothing is downloaded
     yield driver
