@@ -53,7 +53,8 @@ def sequences(root: Path) -> list[tuple[str, list[Path]]]:
     for name, paths in found:
         labelled = {p.stem for p in paths}
         folder = paths[0].parent
-        unlabelled = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.stem not in labelled)
+        unlabelled = sorted(p for p in folder.iterdir()
+                            if p.suffix.lower() in IMAGE_SUFFIXES and p.stem not in labelled)
         if unlabelled:
             raise ValueError(f"frame {unlabelled[0]} has no labelme file {unlabelled[0].stem}.json beside it; label it "
                              "in labelme (save it even with no objects) or move it out of the sequence's folder")

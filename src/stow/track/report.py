@@ -112,11 +112,13 @@ def sequence_html(sequence: ReportSequence) -> str:
     rows = []
     for track in tracks:
         cells = "".join(
-            f'<td class="cell"><img alt="track {track.id} in frame {t}" src="{data_uri(cell_picture(image, mask, track.id), ".png")}"></td>'
+            f'<td class="cell"><img alt="track {track.id} in frame {t}" '
+            f'src="{data_uri(cell_picture(image, mask, track.id), ".png")}"></td>'
             if mask is not None else '<td class="cell"><div class="unseen">&ndash;</div></td>'
             for t, (image, mask) in enumerate(zip(images, track.masks)))
         seen = sum(m is not None for m in track.masks)
-        rows.append(f"<tr><td>{swatch(track.id)}</td><td>{track.score:.2f}</td><td>{seen} of {len(images)}</td>{cells}</tr>")
+        rows.append(f"<tr><td>{swatch(track.id)}</td><td>{track.score:.2f}</td><td>{seen} of {len(images)}</td>"
+                    f"{cells}</tr>")
     figures = "".join(
         f'<figure><img alt="frame {t}" src="{data_uri(p)}"><figcaption>frame {t}: '
         f"{sum(tr.masks[t] is not None for tr in tracks)} objects</figcaption></figure>"

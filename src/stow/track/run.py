@@ -167,7 +167,8 @@ def read_video(root: Path, video: dict, in_channels: int = 3) -> tuple[list[np.n
 
 
 def track_dataset(tracker: Tracker, root: Path, out: Path, progress: bool = True, labelme: bool = False,
-                  gt: Path | None = None, report_videos: int | None = None, details: list[tuple[str, str]] = ()) -> Path:
+                  gt: Path | None = None, report_videos: int | None = None,
+                  details: list[tuple[str, str]] = ()) -> Path:
     """Track every video of a YouTube-VIS dataset folder into OUT/results.json; with `labelme`, each
     video's frames and labelme files into OUT/labelme/VIDEO/; with `report_videos`, OUT/report.html
     showing that many videos (and the scores of all against `gt`, when given)."""
