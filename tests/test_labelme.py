@@ -15,6 +15,7 @@ from conftest import tiny_weights
 from stow.cli import main
 from stow.data import ytvis
 from stow.data.check import check_dataset
+from stow.data.labelme import frame_shapes, label_file_json, write_label_file
 
 
 def write_as_labelme(path, image_name, height, width, shapes, image_data=None):
@@ -173,12 +174,68 @@ def test_tracked_masks_come_back_through_labelme(tabletop_dir, tmp_path):
     for t in range(6):
         ids = cv2.imread(str(out / f"masks/{t:03d}.png"), cv2.IMREAD_UNCHANGED)
         for track_id in set(np.unique(ids)) - {0}:
-            mask = ytvis.decode_mask(imported[track_id]["segmentations"][t])
-            tracked = ids == track_id
-            assert (mask & tracked).sum() / (mask | tracked).sum() >= 0.95
+            assert np.array_equal(ytvis.decode_mask(imported[track_id]["segmentations"][t]), ids == track_id)
             compared += 1
         assert all(a["segmentations"][t] is None for i, a in imported.items() if i not in set(np.unique(ids)))
     assert compared >= 6
+
+
+def crafted_masks(height=40, width=50) -> dict[str, np.ndarray]:
+    """Masks whose polygons are hard to get right: holes (entered by slits), a pinch, thin parts."""
+    def canvas():
+        return np.zeros((height, width), np.uint8)
+    masks = {}
+    m = canvas()
+    m[5:30, 5:40] = 1
+    m[12:22, 15:30] = 0
+    masks["ring"] = m
+    m = canvas()
+    m[5:35, 5:45] = 1
+    for y, x in ((10, 10), (10, 30), (25, 12), (24, 33)):
+        m[y : y + 4, x : x + 5] = 0
+    masks["four holes"] = m
+    m = canvas()
+    cv2.ellipse(m, (25, 20), (14, 8), 0, 0, 360, 1, -1)
+    m[20, 14:20] = 0  # a hole level with the outline's leftmost points: its slit is horizontal
+    masks["horizontal slit"] = m
+    m = canvas()
+    cv2.ellipse(m, (20, 15), (8, 9), 0, 0, 360, 1, -1)
+    m[14, 17:19] = 0  # a small hole whose slit, drawn as a polygon, loses a pixel beside the outline
+    masks["small hole"] = m
+    m = canvas()
+    m[5:15, 5:15] = 1
+    m[15:25, 15:25] = 1  # touching at a corner: one part, its outline passing the pinch twice
+    masks["pinch"] = m
+    m = canvas()
+    m[10, 5:40] = 1
+    m[12:38, 3] = 1
+    masks["one-pixel lines"] = m
+    m = canvas()
+    m[20, 20] = 1
+    masks["single pixel"] = m
+    m = canvas()
+    cv2.circle(m, (25, 20), 15, 1, -1)
+    cv2.circle(m, (25, 20), 13, 0, -1)
+    cv2.circle(m, (25, 20), 6, 1, -1)  # an island in the hole: a second part of the same object
+    masks["ring round an island"] = m
+    return {name: m.astype(bool) for name, m in masks.items()}
+
+
+def test_masks_come_back_exactly_through_labelme_files(tmp_path):
+    """Each crafted mask, written as stow track writes labelme files and read back by the import, gives
+    back every pixel, no more and no fewer."""
+    masks = crafted_masks()
+    folder = tmp_path / "labelme"
+    folder.mkdir()
+    for t, mask in enumerate(masks.values()):
+        cv2.imwrite(str(folder / f"{t:03d}.png"), np.zeros((*mask.shape, 3), np.uint8))
+        shapes = frame_shapes({t + 1: mask}, {t + 1: 1.0})
+        write_label_file(folder / f"{t:03d}.json", label_file_json(shapes, f"{t:03d}.png", *mask.shape))
+    assert main(["data", "import", "labelme", str(folder), "--out", str(tmp_path / "dataset")]) == 0
+    imported = {a["identity"]["group_id"]: a for a in ytvis.load(tmp_path / "dataset/annotations.json")["annotations"]}
+    for t, (name, mask) in enumerate(masks.items()):
+        back = ytvis.decode_mask(imported[t + 1]["segmentations"][t])
+        assert np.array_equal(back, mask), f"{name}: {(mask & ~back).sum()} pixels lost, {(back & ~mask).sum()} added"
 
 
 def test_tracking_a_dataset_writes_a_labelme_folder_per_video(tabletop_dir, tmp_path):

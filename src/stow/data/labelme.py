@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import PIL.Image
 import PIL.ImageDraw
+from scipy.spatial import cKDTree
 
 from stow.fileio import atomic_write_text
 
@@ -167,44 +168,73 @@ def shape_json(label: str, points: np.ndarray, group_id: int | None, shape_type:
 
 
 def with_holes(outline: np.ndarray, holes: list[np.ndarray]) -> np.ndarray:
-    """One polygon of an outline and its holes: each hole is entered along a slit from the outline's
-    nearest point and walked round, then the slit is walked back. labelme's Qt canvas and Pillow fill
-    polygons even-odd, so the holes stay empty and the slits, walked twice, add nothing."""
+    """One polygon of an outline and its holes: each hole is entered along a slit from the nearest
+    point of the polygon so far and walked round, then the slit is walked back. labelme's Qt canvas
+    and Pillow fill polygons even-odd, so the holes stay empty; where a slit's drawing adds or loses
+    pixels after all, mask_shapes notices and draws the part another way."""
     points = outline
     for hole in holes:
-        distances = np.linalg.norm(points[:, None, :].astype(float) - hole[None, :, :], axis=2)
-        i, j = np.unravel_index(np.argmin(distances), distances.shape)
+        distances, nearest = cKDTree(points).query(hole)  # memory linear in the points, not their product
+        j = int(np.argmin(distances))
+        i = int(nearest[j])
         loop = np.concatenate([hole[j:], hole[: j + 1]])
         points = np.concatenate([points[: i + 1], loop, points[i:]])
     return points
 
 
-def mask_shapes(mask: np.ndarray, label: str, group_id: int | None, description: str = "") -> list[tuple[float, dict]]:
-    """(area, shape) of each connected part of a mask: a polygon through its boundary pixels, holes
-    included (see with_holes); a part one pixel thin and straight goes there and back, as labelme
-    wants 3 points, and a single pixel is a rectangle on it."""
-    contours, hierarchy = cv2.findContours(mask.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+def _draws(shape_type: str, points: np.ndarray, part: np.ndarray) -> bool:
+    """Whether the shape, drawn as stow data import (and labelme) draw it, covers exactly `part`."""
+    return np.array_equal(shape_mask(Shape("", None, shape_type, points.astype(float)), *part.shape), part)
+
+
+def _halves(part: np.ndarray) -> list[np.ndarray]:
+    """The connected pieces of a part cut in two across the longer side of its box (through a hole
+    there, if it has one: the hole then opens to the outside of both halves)."""
+    ys, xs = np.nonzero(part)
+    axis = 1 if np.ptp(xs) >= np.ptp(ys) else 0
+    low, high = (xs.min(), xs.max()) if axis else (ys.min(), ys.max())
+    cut = (low + high + 1) // 2
+    index = np.arange(part.shape[axis]) < cut
+    side = index[None, :] if axis else index[:, None]
+    pieces = []
+    for half in (part & side, part & ~side):
+        count, labels = cv2.connectedComponents(half.astype(np.uint8), connectivity=8)
+        pieces += [labels == k for k in range(1, count)]
+    return pieces
+
+
+def part_shapes(part: np.ndarray) -> list[tuple[int, str, np.ndarray]]:
+    """(pixels, shape_type, points) of shapes that together cover exactly the pixels of `part`, one 8-connected
+    part of a mask: a polygon through its boundary pixels, holes included (see with_holes), when it
+    draws back to the part; else the shapes of its two halves. A part one pixel thin and straight is a
+    polygon there and back (labelme wants 3 points); a single pixel is a rectangle on it."""
+    contours, hierarchy = cv2.findContours(part.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    outline = next(c[:, 0, :] for c, h in zip(contours, hierarchy[0]) if h[3] == -1)
+    if len(outline) == 1:
+        return [(1, "rectangle", outline[[0, 0]])]
+    holes = [c[:, 0, :] for c, h in zip(contours, hierarchy[0]) if h[3] != -1]
+    points = with_holes(outline if len(outline) >= 3 else outline[[0, 1, 0]], holes)
+    if _draws("polygon", points, part):
+        return [(int(part.sum()), "polygon", points)]
+    return [shape for piece in _halves(part) for shape in part_shapes(piece)]
+
+
+def mask_shapes(mask: np.ndarray, label: str, group_id: int | None, description: str = "") -> list[tuple[int, dict]]:
+    """(pixels, shape) of shapes that draw back to the mask exactly, pixel for pixel (see part_shapes):
+    one polygon per connected part where it can be."""
+    count, parts = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
     shapes = []
-    for k, contour in enumerate(contours):
-        if hierarchy[0, k, 3] != -1:
-            continue  # a hole, walked with its outline
-        points = contour[:, 0, :]
-        if len(points) == 1:
-            shapes.append((0.0, shape_json(label, points[[0, 0]], group_id, "rectangle", description)))
-            continue
-        holes, child = [], hierarchy[0, k, 2]
-        while child != -1:
-            holes.append(contours[child][:, 0, :])
-            child = hierarchy[0, child, 0]
-        points = with_holes(points if len(points) >= 3 else points[[0, 1, 0]], holes)
-        shapes.append((cv2.contourArea(contour), shape_json(label, points, group_id, "polygon", description)))
+    for k in range(1, count):
+        part = parts == k
+        for pixels, shape_type, points in part_shapes(part):
+            shapes.append((pixels, shape_json(label, points, group_id, shape_type, description)))
     return shapes
 
 
 def frame_shapes(masks: dict[int, np.ndarray], scores: dict[int, float], label: str = "object") -> list[dict]:
-    """The shapes of one frame's tracked masks, identity = track id as the group id, largest first:
-    labelme and stow paint later shapes over earlier ones, so an object lying inside another's outline
-    stays on top."""
+    """The shapes of one frame's tracked masks, identity = track id as the group id, largest first, so
+    that labelme draws small objects over the large ones around them (each shape covers its own
+    object's pixels only, so the order changes no mask)."""
     shapes = [s for track_id, mask in masks.items()
               for s in mask_shapes(mask, label, track_id, f"stow track {track_id}, score {scores[track_id]:.2f}")]
     return [shape for _, shape in sorted(shapes, key=lambda s: -s[0])]
