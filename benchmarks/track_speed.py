@@ -6,13 +6,16 @@ B, tree A, ...), so a comparison sees the same machine load:
 - stages: seconds per 15-frame sequence (a generated tabletop sequence) with the shipped weights,
   split into backbone, pixel decoder, transformer decoder, read-out (masks and tokens), associator
   and the rest (input preparation), beside the reference of ten 2048^3 float32 matmuls timed in
-  the same process just before; wall clock and this process's CPU time;
+  the same process just before; wall clock, and this process's CPU seconds, which other processes
+  on the same cores disturb less (with one thread, a quiet machine's wall clock);
 - memory: peak resident memory and seconds of `Tracker.track` over N frames of WxH (the sequence's
   frames resized and repeated), e.g. 200 and 1000 frames of 160x120;
-- online: seconds of each `TrackingSession.step` over a long session, reported at chosen steps.
+- online: seconds of each `TrackingSession.step` over a long session, reported at chosen steps;
+- onnx (this tree only): the network alone over the sequence's clips in PyTorch and, exported by
+  `stow export`, in ONNX Runtime (needs the onnx extra).
 
     python benchmarks/track_speed.py [--rounds 3] [--compare /path/to/old/checkout/src]
-        [--memory 200x160x120 1000x160x120] [--online 100] [--weights W] [--threads N]
+        [--memory 200x160x120 1000x160x120] [--online 100] [--onnx 5] [--weights W] [--threads N]
 
 `--compare` trees get the stage and online measurements, and memory only for runs of at most
 `--compare-memory-frames` frames (a tree whose memory grows with the sequence could exhaust the machine).
@@ -34,16 +37,16 @@ HERE_SRC = Path(__file__).resolve().parents[1] / "src"
 STAGES = ("backbone", "pixel decoder", "transformer decoder", "read-out", "associator", "rest")
 
 
-def matmul_reference() -> float:
-    """Seconds of ten 2048^3 float32 matmuls (172 GFLOP), after one warm-up."""
+def matmul_reference() -> tuple[float, float]:
+    """Wall and CPU seconds of ten 2048^3 float32 matmuls (172 GFLOP), after one warm-up."""
     import torch
 
     a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
     a @ b
-    start = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     for _ in range(10):
         a @ b
-    return time.perf_counter() - start
+    return time.perf_counter() - wall, time.process_time() - cpu
 
 
 def sequence(data: Path) -> list:
@@ -89,14 +92,15 @@ def worker_stages(args) -> dict:
     tracker = load_tracker(args.weights)
     seconds = timed_stages(tracker)
     tracker.track(images)  # warm-up
-    reference = matmul_reference()
+    reference, reference_cpu = matmul_reference()
     for name in seconds:
         seconds[name] = 0.0
     wall, cpu = time.perf_counter(), time.process_time()
     tracker.track(images)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     seconds["rest"] = wall - sum(seconds.values())
-    return {"stages": seconds, "total": wall, "cpu": cpu, "matmul": reference, "frames": len(images)}
+    return {"stages": seconds, "total": wall, "cpu": cpu, "matmul": reference, "matmul_cpu": reference_cpu,
+            "frames": len(images)}
 
 
 def worker_memory(args) -> dict:
@@ -132,6 +136,42 @@ def worker_online(args) -> dict:
     return {"seconds": seconds}
 
 
+def worker_onnx(args) -> dict:
+    """The network alone over the sequence's clips, PyTorch against ONNX Runtime on the exported file, alternated."""
+    import onnxruntime
+    import torch
+
+    from stow.model.onnx_export import OUTPUTS, export_onnx
+    from stow.track.run import load_tracker
+    from stow.track.tracker import clips, encode, prepare
+
+    images = sequence(Path(args.data))
+    tracker = load_tracker(args.weights)
+    path = export_onnx(args.weights, Path(args.data) / "model.onnx")
+    options = onnxruntime.SessionOptions()
+    options.intra_op_num_threads = torch.get_num_threads()
+    runtime = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    frames = prepare(images, tracker.input_size)
+    layout = clips(len(images), tracker.window)
+
+    def pytorch():
+        with torch.no_grad():
+            for start, stop, _ in layout:
+                tracker.model.decode(encode(tracker.model, frames[start:stop]))
+
+    def ort():
+        for start, stop, _ in layout:
+            runtime.run(list(OUTPUTS), {"frames": frames[start:stop].numpy()})
+
+    seconds = {"pytorch": [], "onnxruntime": []}
+    for _ in range(args.steps + 1):  # the first of each is a warm-up
+        for name, run in (("pytorch", pytorch), ("onnxruntime", ort)):
+            start = time.process_time()
+            run()
+            seconds[name].append(time.process_time() - start)
+    return {name: median(values[1:]) for name, values in seconds.items()}
+
+
 def run_worker(src: Path, args, kind: str, *extra: str) -> dict:
     env = {**os.environ, "PYTHONPATH": str(src)}
     command = [sys.executable, __file__, "--worker", kind, "--data", str(args.data), "--weights", str(args.weights),
@@ -154,10 +194,12 @@ def report_stages(trees: dict[str, list[dict]]) -> None:
     for stage in STAGES:
         print(f"| {stage} | " + " | ".join(f"{median([r['stages'][stage] for r in runs]):.3f}"
                                           for runs in trees.values()) + " |")
-    for label, key in (("total", "total"), ("total, CPU seconds", "cpu"), ("ten 2048^3 matmuls", "matmul")):
+    for label, key in (("total", "total"), ("ten 2048^3 matmuls", "matmul"), ("total, CPU seconds", "cpu"),
+                       ("matmuls, CPU seconds", "matmul_cpu")):
         print(f"| **{label}** | " + " | ".join(f"{median([r[key] for r in runs]):.3f}" for runs in trees.values()) + " |")
-    print("| **total / matmuls** | " + " | ".join(f"{median([r['total'] / r['matmul'] for r in runs]):.2f}"
-                                               for runs in trees.values()) + " |")
+    for label, total, reference in (("total / matmuls", "total", "matmul"), ("the same in CPU seconds", "cpu", "matmul_cpu")):
+        print(f"| **{label}** | " + " | ".join(f"{median([r[total] / r[reference] for r in runs]):.2f}"
+                                             for runs in trees.values()) + " |")
     for name, runs in trees.items():
         totals = ", ".join(f"{r['total']:.3f}" for r in runs)
         matmuls = ", ".join(f"{r['matmul']:.3f}" for r in runs)
@@ -167,18 +209,20 @@ def report_stages(trees: dict[str, list[dict]]) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--worker", choices=["stages", "memory", "online"], help=argparse.SUPPRESS)
+    parser.add_argument("--worker", choices=["stages", "memory", "online", "onnx"], help=argparse.SUPPRESS)
     parser.add_argument("--data", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--run", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--weights", type=Path, default=HERE_SRC / "stow/pretrained/tabletop-cpu.safetensors")
-    parser.add_argument("--rounds", type=int, default=3, help="stage measurements per tree, interleaved")
+    parser.add_argument("--rounds", type=int, default=3, help="stage measurements per tree, interleaved (0 = skip)")
     parser.add_argument("--compare", type=Path, action="append", default=[], metavar="SRC",
                         help="another checkout's src folder to measure alike (repeatable)")
     parser.add_argument("--memory", nargs="*", default=["200x160x120", "1000x160x120"], metavar="NxWxH")
     parser.add_argument("--compare-memory-frames", type=int, default=200)
     parser.add_argument("--online", type=int, default=100, help="steps of the online session (0 = skip)")
     parser.add_argument("--online-report", type=int, nargs="+", default=[1, 5, 10, 15, 20, 50, 100])
+    parser.add_argument("--onnx", type=int, default=0, metavar="N",
+                        help="also time the network in PyTorch and in ONNX Runtime (stow export), N alternations")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
     args = parser.parse_args()
     if args.worker:
@@ -187,7 +231,8 @@ def main() -> None:
         if args.threads:
             torch.set_num_threads(args.threads)
         torch.manual_seed(0)
-        result = {"stages": worker_stages, "memory": worker_memory, "online": worker_online}[args.worker](args)
+        workers = {"stages": worker_stages, "memory": worker_memory, "online": worker_online, "onnx": worker_onnx}
+        result = workers[args.worker](args)
         print(json.dumps(result))
         return
 
@@ -202,11 +247,12 @@ def main() -> None:
         args.data = Path(tmp) / "tabletop"
         generate(GenerateConfig(scene="tabletop", split="test", sequences=1, frames=15, seed=1), args.data,
                  progress=False)
-        stages = {name: [] for name in trees}
-        for _ in range(args.rounds):
-            for name, src in trees.items():
-                stages[name].append(run_worker(src, args, "stages"))
-        report_stages(stages)
+        if args.rounds:
+            stages = {name: [] for name in trees}
+            for _ in range(args.rounds):
+                for name, src in trees.items():
+                    stages[name].append(run_worker(src, args, "stages"))
+            report_stages(stages)
 
         if args.memory:
             print("\n## Tracker.track over long sequences\n")
@@ -220,6 +266,11 @@ def main() -> None:
                     r = run_worker(src, args, "memory", "--run", run)
                     print(f"| {name} | {count} | {width}x{height} | {r['peak_mb']:.0f} | {r['seconds']:.1f} | {r['tracks']} |",
                           flush=True)
+
+        if args.onnx:
+            r = run_worker(HERE_SRC, args, "onnx", "--steps", str(args.onnx))
+            print("\n## The network alone over the sequence's clips, CPU seconds (median of alternated runs)\n")
+            print(f"| PyTorch | ONNX Runtime |\n|---|---|\n| {r['pytorch']:.3f} | {r['onnxruntime']:.3f} |")
 
         if args.online:
             print("\n## Online session: seconds of step t (median of steps t-2..t+2 where there are such)\n")
