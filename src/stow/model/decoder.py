@@ -90,17 +90,28 @@ class QueryDecoder(nn.Module):
         self.heads = PredictionHeads(dim, cfg.mask_dim, cfg.track_dim)
 
     def forward(self, multi_scale: list[Tensor], mask_features: Tensor, batch: int,
-                frames: int) -> list[dict[str, Tensor]]:
+                frames: int, final_only: bool = False) -> list[dict[str, Tensor]]:
         """multi_scale: maps at strides 32, 16, 8 ([B*T, C, h, w], sequence-major); mask_features the
-        stride-4 pixel embeddings. Returns dec_layers + 1 predictions, the first from the learnable queries."""
+        stride-4 pixel embeddings. Returns dec_layers + 1 predictions, the first from the learnable
+        queries; with `final_only` (inference), the last one alone.
+
+        A block's attention mask is the previous prediction's masks resized to its level. Masks are
+        linear in the pixel embeddings and so is bilinear resizing, so `final_only` resizes the
+        pixel embeddings to each level once and computes the masks there, instead of at stride 4
+        for every query and block (the same logits up to float rounding)."""
         n = mask_features.shape[0]
         memories, positions, sizes = level_memories(multi_scale, self.level_embed)
         query_pos = self.query_pos.weight[None].expand(n, -1, -1)
         x = self.query_feat.weight[None].expand(n, -1, -1)
-        predictions = [self.heads(x, mask_features)]
+        if final_only:
+            level_pixels = [F.interpolate(mask_features, size=size, mode="bilinear", align_corners=False)
+                            for size in sizes]
+        predictions = [] if final_only and self.blocks else [self.heads(x, mask_features)]
         for i, block in enumerate(self.blocks):
             level = i % len(memories)
-            mask = attention_mask(predictions[-1]["masks"], sizes[level], self.nheads)
+            masks = self.heads.mask_logits(x, level_pixels[level]) if final_only else predictions[-1]["masks"]
+            mask = attention_mask(masks, sizes[level], self.nheads)
             x = block(x, query_pos, memories[level], positions[level], mask, batch, frames)
-            predictions.append(self.heads(x, mask_features))
+            if not final_only or i == len(self.blocks) - 1:
+                predictions.append(self.heads(x, mask_features))
         return predictions

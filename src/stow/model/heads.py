@@ -26,6 +26,11 @@ class PredictionHeads(nn.Module):
         """queries [N, Q, C], pixel_embeddings [N, mask_dim, h, w] -> logits [N, Q, 2],
         masks [N, Q, h, w] (logits), track [N, Q, track_dim] (unit norm), queries [N, Q, C] (normalised)."""
         x = self.norm(queries)
-        masks = torch.einsum("nqc,nchw->nqhw", self.mask_embed(x), pixel_embeddings)
-        return {"logits": self.existence(x), "masks": masks, "track": F.normalize(self.track_embed(x), dim=-1),
-                "queries": x}
+        return {"logits": self.existence(x), "masks": self.mask_logits(x, pixel_embeddings, normalised=True),
+                "track": F.normalize(self.track_embed(x), dim=-1), "queries": x}
+
+    def mask_logits(self, queries: Tensor, pixel_embeddings: Tensor, normalised: bool = False) -> Tensor:
+        """The masks alone: queries [N, Q, C] (normalised by self.norm already, or not), pixel
+        embeddings [N, mask_dim, h, w] at any size -> mask logits [N, Q, h, w]."""
+        x = queries if normalised else self.norm(queries)
+        return torch.einsum("nqc,nchw->nqhw", self.mask_embed(x), pixel_embeddings)

@@ -33,7 +33,8 @@ class ClipNetwork(nn.Module):
         self.model = model
 
     def forward(self, frames: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        final = self.model.decode(self.model.encode(frames), batch=1, frames=frames.shape[0])["layers"][-1]
+        features = self.model.encode(frames)
+        final = self.model.decode(features, batch=1, frames=frames.shape[0], final_only=True)["layers"][-1]
         return tuple(final[name][0] for name in OUTPUTS)
 
 

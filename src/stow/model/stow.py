@@ -77,16 +77,17 @@ class STOW(SegmentationNetwork):
         self.decoder = QueryDecoder(self.cfg)
 
     def decode(self, features: FrameFeatures | Sequence[FrameFeatures], batch: int = 1,
-               frames: int | None = None) -> dict[str, list[dict[str, Tensor]]]:
+               frames: int | None = None, final_only: bool = False) -> dict[str, list[dict[str, Tensor]]]:
         """Features of B*T frames, sequence-major (a list is concatenated in order, e.g. one
-        FrameFeatures per frame of one sequence) -> the same dict as forward."""
+        FrameFeatures per frame of one sequence) -> the same dict as forward; with `final_only`
+        (what the trackers read), "layers" holds the final prediction alone, computed with less work."""
         if not isinstance(features, FrameFeatures):
             features = FrameFeatures.cat(list(features))
         n = features.mask_features.shape[0]
         frames = n // batch if frames is None else frames
         if batch * frames != n:
             raise ValueError(f"{n} frames of features do not split into batch={batch} x frames={frames}")
-        layers = self.decoder(list(features.multi_scale), features.mask_features, batch, frames)
+        layers = self.decoder(list(features.multi_scale), features.mask_features, batch, frames, final_only)
         return {"layers": [{k: v.unflatten(0, (batch, frames)) for k, v in p.items()} for p in layers]}
 
     def forward(self, frames: Tensor) -> dict[str, list[dict[str, Tensor]]]:

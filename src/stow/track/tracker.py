@@ -149,7 +149,7 @@ class Tracker:
         for start, stop, first_new in clips(len(images), self.window):
             frames = sequence_input(self.model, images[start:stop], self.input_size,
                                     None if depths is None else depths[start:stop])
-            final = self.model.decode(encode(self.model, frames))["layers"][-1]
+            final = self.model.decode(encode(self.model, frames), final_only=True)["layers"][-1]
             for t in range(first_new, stop):
                 associator.step(frame_tokens(final, t - start, images[t].shape[:2], self.delta_score, frame=t))
         tracks = []
@@ -194,7 +194,7 @@ class TrackingSession:
                                  f"{self.frame_size[1]}x{self.frame_size[0]}; every frame of a sequence must have one size")
         frame = sequence_input(self.model, [image], self.input_size, None if depth is None else [depth])
         self.features.append(self.model.encode(frame))
-        final = self.model.decode(list(self.features))["layers"][-1]
+        final = self.model.decode(list(self.features), final_only=True)["layers"][-1]
         tokens = frame_tokens(final, len(self.features) - 1, image.shape[:2], self.delta_score, frame=self.frames_seen)
         self.frames_seen += 1
         ids = self.associator.step(tokens)
