@@ -4,9 +4,11 @@ frames in ../shared/real/uois-tabletop/, written down as a script so that the gu
 For each frame, OBJECTS lists what stands on the table, back to front: its name (the label: one name
 per object, the same name in two frames of a sequence is the same object), where it is (a box x0, y0,
 x1, y1 in pixels of the 640x480 frame, read off the frame; for thin markers a polygon of [x, y]
-points drawn round it) and the pre-label tracks that lie on it. GrabCut (OpenCV) cuts each object out
-of that region, starting from those tracks' pixels (and a polygon's core) as certain object; the cut
-becomes the object's polygon, written as labelme writes it. Everything else the
+points drawn round it) and the pre-label tracks that lie on it: the track ids that the shipped
+weights PRELABEL_WEIGHTS give (`stow track --labelme` without --weights). GrabCut (OpenCV) cuts each
+object out of that region, starting from those tracks' pixels (and a polygon's core) as certain
+object; the cut becomes the object's polygons (one per part, as labelme writes them), which share
+the object's group id: its number in the sequence. Everything else the
 pre-labels hold (table legs, chairs, the floor, the room behind) is dropped, objects the shipped
 weights missed are added, and objects split over several tracks, or given another track's id, get
 one name each.
@@ -28,10 +30,11 @@ import cv2
 import numpy as np
 
 from stow.data.images import read_rgb
-from stow.data.import_labelme import frame_masks, read_frame
+from stow.data.import_labelme import identity_masks, read_frame
 from stow.data.labelme import label_file_json, mask_shapes, read_label_file, shape_mask, write_label_file
 from stow.viz import caption, grid, overlay, save_png
 
+PRELABEL_WEIGHTS = "src/stow/pretrained/tabletop-cpu.safetensors"  # whose track ids OBJECTS names
 SPLITS = {"table-a": "train", "table-b": "heldout", "table-c": "train", "table-d": "train"}
 OBJECTS = {  # sequence -> frame -> [(name, box or polygon, pre-label tracks on it)], back to front
     "table-a": {"000": [
@@ -120,7 +123,13 @@ def cut_out(image: np.ndarray, where, seeds: np.ndarray) -> np.ndarray:
     return np.isin(parts, keep)
 
 
-def correct_frame(prelabel: Path, objects: list, out: Path, check: Path) -> None:
+def group_ids(frames: dict) -> dict[str, int]:
+    """Each object of a sequence numbered 1, 2, ... in order of first appearance: its group id in every frame."""
+    names = dict.fromkeys(name for objects in frames.values() for name, _, _ in objects)
+    return {name: k for k, name in enumerate(names, start=1)}
+
+
+def correct_frame(prelabel: Path, objects: list, groups: dict[str, int], out: Path, check: Path) -> None:
     """Write the corrected labelme file of one frame, its image beside it, and a picture to check."""
     label_file = read_label_file(prelabel)
     image = read_rgb(label_file.image_path)
@@ -133,12 +142,16 @@ def correct_frame(prelabel: Path, objects: list, out: Path, check: Path) -> None
     for name, where, seeds in objects:
         seed = np.zeros((height, width), bool)
         for track_id in seeds:
+            if track_id not in tracks:
+                raise SystemExit(f"{prelabel} has no track {track_id}, which OBJECTS puts on the {name}: its ids are "
+                                 f"those of the shipped weights {PRELABEL_WEIGHTS}, so pre-label with those (stow "
+                                 "track --labelme without --weights), or read the ids afresh off your pre-labels")
             seed |= tracks[track_id]
-        shapes += [shape for _, shape in mask_shapes(cut_out(image, where, seed), name, None)]
+        shapes += [shape for _, shape in mask_shapes(cut_out(image, where, seed), name, groups[name])]
     out.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(label_file.image_path, out.with_suffix(label_file.image_path.suffix))
     write_label_file(out, label_file_json(shapes, out.with_suffix(label_file.image_path.suffix).name, height, width))
-    masks = frame_masks(read_frame(out))  # as stow data import will read them
+    masks = identity_masks(read_frame(out))  # as stow data import will read them
     numbered = {k + 1: mask for k, mask in enumerate(masks.values())}
     tiles = [caption(object_tile(image, mask, width // 4 - 4), f"{k}: {identity[0]}")  # 4 across the frame's width
              for k, (identity, mask) in enumerate(masks.items(), start=1)]
@@ -167,9 +180,10 @@ def main() -> None:
     parser.add_argument("check", type=Path, help="where the pictures of the corrected masks go")
     args = parser.parse_args()
     for sequence, frames in OBJECTS.items():
+        groups = group_ids(frames)
         for frame, objects in frames.items():
             out = args.labels / SPLITS[sequence] / sequence / f"{frame}.json"
-            correct_frame(args.prelabel / sequence / "labelme" / f"{frame}.json", objects, out,
+            correct_frame(args.prelabel / sequence / "labelme" / f"{frame}.json", objects, groups, out,
                           args.check / f"{sequence}-{frame}.png")
             print(f"{out}: {len(objects)} objects")
 

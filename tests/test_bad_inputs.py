@@ -314,6 +314,7 @@ CASES = {
     "track report videos negative": (lambda w, d: ["track", "--weights", str(w["weights"]), "--data", str(w["data"]),
                                                    "--out", str(d / "out"), "--report-videos", "-1", "--quiet"],
                                      "--report-videos -1: give 0 or more"),
+    "track report frames zero": (lambda w, d: _track(w, d, "--report-frames", "0"), "--report-frames 0: give 1 or more"),
     # stow data import labelme (tests/test_labelme.py has the rest)
     "labelme not json": (lambda w, d: _labelme(w, d, text="{"), "00.json is not valid JSON"),
     "labelme not a labelme file": (lambda w, d: _labelme(w, d, text="[]"), "is not a labelme file"),
@@ -328,6 +329,9 @@ CASES = {
     "labelme mask not png": (lambda w, d: _labelme(w, d, {**LABELME_SHAPE, "shape_type": "mask", "mask": "bm90IGEgcG5n",
                                                           "points": [[1, 1], [5, 5]]}),
                              "has a mask that is not a base64-encoded PNG"),
+    "labelme half-stated size": (lambda w, d: _labelme(w, d, text=json.dumps({
+        "version": "7.9.1", "shapes": [LABELME_SHAPE], "imagePath": "00.png", "imageData": None, "imageWidth": 96})),
+        "gives imageWidth but no imageHeight"),
     # stow generate
     "generate zero frames": (lambda w, d: _generate(d, "--frames", "0"), "must be at least 1"),
     "generate zero sequences": (lambda w, d: _generate(d, "--sequences", "0"), "must be at least 1"),

@@ -6,6 +6,7 @@ from __future__ import annotations
 import base64
 import json
 import shutil
+import tracemalloc
 
 import cv2
 import numpy as np
@@ -15,6 +16,8 @@ from conftest import tiny_weights
 from stow.cli import main
 from stow.data import ytvis
 from stow.data.check import check_dataset
+from stow.data.images import frame_stems
+from stow.data.import_labelme import import_labelme
 from stow.data.labelme import frame_shapes, label_file_json, write_label_file
 
 
@@ -248,3 +251,119 @@ def test_tracking_a_dataset_writes_a_labelme_folder_per_video(tabletop_dir, tmp_
     summary = check_dataset(tmp_path / "dataset", progress=False)
     assert (summary.videos, summary.frames) == (2, 12)
     assert summary.objects == sum(any(r["segmentations"]) for r in results)
+
+
+def test_a_rerun_keeps_corrections_made_in_labelme(tabletop_dir, tmp_path, capsys):
+    """The README has people correct tracked/labelme in place: a rerun into the same --out replaces an
+    untouched labelme/ but refuses, before any work, to delete one that was changed since."""
+    weights = tiny_weights(tmp_path / "w.safetensors")
+    frames_of(tabletop_dir, tmp_path / "frames", 3)
+    out = tmp_path / "tracked"
+    track = ["track", "--weights", str(weights), "--input", str(tmp_path / "frames"), "--out", str(out), "--labelme",
+             "--score-threshold", "0", "--quiet"]
+    assert main(track) == 0
+    assert main(track) == 0  # nothing changed: replaced
+    corrected = out / "labelme/001.json"
+    payload = json.loads(corrected.read_text(encoding="utf-8"))
+    payload["shapes"] = payload["shapes"][1:]  # a false alarm deleted in labelme
+    corrected.write_text(json.dumps(payload, indent=2), encoding="utf-8")
+    capsys.readouterr()
+    for again in (track, [a for a in track if a != "--labelme"]):  # without, a rerun would drop labelme/ too
+        assert main(again) == 1
+        err = capsys.readouterr().err
+        assert "001.json has changed" in err and "copy the corrections elsewhere" in err and "another --out" in err
+        assert len(err.strip().splitlines()) == 1
+        assert json.loads(corrected.read_text(encoding="utf-8")) == payload
+    (out / "labelme/SHA256SUMS").unlink()  # no record of what stow wrote: nothing there can be known to be its own
+    assert main(track) == 1
+
+
+def test_a_dataset_s_labelme_folder_is_replaced_whole_under_safe_names(tabletop_dir, tmp_path):
+    """Video names become folder names inside labelme/ (no '/' or '..' leading out, no two videos in one
+    folder), and a rerun leaves no labelme files of videos that are gone."""
+    data = tmp_path / "data"
+    shutil.copytree(tabletop_dir, data)
+    annotations = ytvis.load(data / "annotations.json")
+    for video in annotations["videos"]:
+        video["name"] = "../escape"
+    (data / "annotations.json").write_text(json.dumps(annotations))
+    weights = tiny_weights(tmp_path / "w.safetensors")
+    out = tmp_path / "deep/tracked"
+    track = ["track", "--weights", str(weights), "--data", str(data), "--out", str(out), "--labelme",
+             "--score-threshold", "0", "--quiet"]
+    assert main(track) == 0
+    assert sorted(p.name for p in (out / "labelme").iterdir() if p.is_dir()) == ["_escape", "_escape-2"]
+    assert not (tmp_path / "deep/escape").exists() and not (tmp_path / "escape").exists()
+    assert len(list((out / "labelme/_escape-2").glob("*.json"))) == annotations["videos"][1]["length"]
+
+    annotations["videos"] = annotations["videos"][:1]
+    annotations["annotations"] = [a for a in annotations["annotations"] if a["video_id"] == 1]
+    (data / "annotations.json").write_text(json.dumps(annotations))
+    assert main(track) == 0
+    assert sorted(p.name for p in (out / "labelme").iterdir() if p.is_dir()) == ["_escape"]
+
+
+def test_import_orders_frames_by_number_and_names_the_folder_given_as_dot(tabletop_dir, tmp_path, monkeypatch):
+    root = tmp_path / "shots"
+    height, width = frames_of(tabletop_dir, root, 3)
+    for old, new in (("00", "img1"), ("01", "img2"), ("02", "img10")):
+        (root / f"{old}.png").rename(root / f"{new}.png")
+        write_as_labelme(root / f"{new}.json", f"{new}.png", height, width, [("mug", None, "polygon", MUG)])
+    monkeypatch.chdir(root)
+    assert main(["data", "import", "labelme", ".", "--out", str(tmp_path / "dataset")]) == 0
+    video = ytvis.load(tmp_path / "dataset/annotations.json")["videos"][0]
+    assert video["name"] == "shots"
+    assert video["file_names"] == [f"videos/shots/rgb/{n}.png" for n in ("img1", "img2", "img10")]
+
+
+def test_frame_names_sort_as_the_frames_at_any_length():
+    assert frame_stems(3) == ["000", "001", "002"]
+    stems = frame_stems(1001)
+    assert sorted(stems) == stems and stems[-1] == "1000"
+
+
+def _peak_import_memory(tmp_path, frames: int) -> int:
+    """Peak bytes traced while importing `frames` 640x480 frames of five objects each."""
+    root = tmp_path / f"shots-{frames}"
+    root.mkdir()
+    cv2.imwrite(str(root / "blank.png"), np.zeros((480, 640, 3), np.uint8))
+    objects = [(f"box-{k}", None, "rectangle", [(20 + 120 * k, 20), (110 + 120 * k, 400)]) for k in range(5)]
+    for t in range(frames):
+        shutil.copy(root / "blank.png", root / f"{t:02d}.png")
+        write_as_labelme(root / f"{t:02d}.json", f"{t:02d}.png", 480, 640, objects)
+    (root / "blank.png").unlink()
+    tracemalloc.start()
+    try:
+        import_labelme(root, tmp_path / f"dataset-{frames}")
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_import_memory_does_not_grow_with_the_frames(tmp_path):
+    """Each frame's masks are RLE-encoded as it is read, so a sequence four times as long needs about the
+    same memory, not four times the frames' masks."""
+    assert _peak_import_memory(tmp_path, 16) < 1.5 * _peak_import_memory(tmp_path, 4)
+
+
+def test_import_reads_mask_and_oriented_rectangle_shapes_as_labelme_writes_them(tabletop_dir, tmp_path):
+    """A mask shape (labelme's AI masks: a base64 PNG patch, its box corners as points, placed at the
+    first corner truncated to whole pixels, as labelme does) and an oriented rectangle (four corners)."""
+    patch = np.zeros((6, 9), np.uint8)
+    patch[1:5, 2:8] = 255
+    patch[2, 4] = 0
+    encoded = base64.b64encode(cv2.imencode(".png", patch)[1].tobytes()).decode("ascii")
+    root = _one_frame(tmp_path, tabletop_dir, [("diamond", None, "oriented_rectangle", [(40, 10), (50, 20), (40, 30),
+                                                                                        (30, 20)])])
+    payload = json.loads((root / "00.json").read_text())
+    payload["shapes"].append({"label": "cup", "points": [[10.7, 5.6], [18.7, 10.6]], "group_id": None,
+                              "description": "", "shape_type": "mask", "flags": {}, "mask": encoded})
+    (root / "00.json").write_text(json.dumps(payload, indent=2))
+    assert main(["data", "import", "labelme", str(root), "--out", str(tmp_path / "dataset")]) == 0
+    data = ytvis.load(tmp_path / "dataset/annotations.json")
+    masks = {a["identity"]["label"]: ytvis.decode_mask(a["segmentations"][0]) for a in data["annotations"]}
+    cup = np.zeros_like(masks["cup"])
+    cup[5:11, 10:19] = patch > 0  # at x 10, y 5: truncated, not rounded
+    assert np.array_equal(masks["cup"], cup)
+    ys, xs = np.mgrid[: cup.shape[0], : cup.shape[1]]
+    assert np.array_equal(masks["diamond"], abs(xs - 40) + abs(ys - 20) <= 10)  # corners on pixel centres, edges in

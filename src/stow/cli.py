@@ -129,8 +129,8 @@ def cmd_demo(args) -> int:
     from stow.pretrained import weights_for_data
     from stow.sim.generate import GenerateConfig, generate
     from stow.eval.evaluate import evaluate
-    from stow.track.report import ReportSequence, write_report
-    from stow.track.run import load_tracker, read_video, results_entries
+    from stow.track.run import TrackedSequence, load_tracker, read_video, results_entries
+    from stow.track_report import write_report
     from stow.viz import contact_sheet, save_png, tracks_sheet
 
     annotations = {}
@@ -152,8 +152,8 @@ def cmd_demo(args) -> int:
     video = annotations["tabletop"]["videos"][0]
     gt = {**annotations["tabletop"], "videos": [video],
           "annotations": [a for a in annotations["tabletop"]["annotations"] if a["video_id"] == video["id"]]}
-    report = write_report(args.out / "report.html", [ReportSequence("tabletop video 1", images, tracks)],
-                          [("weights", str(weights)), ("data", str(args.out / "tabletop"))],
+    report = write_report(args.out / "report.html", [TrackedSequence("tabletop video 1", images, tracks)],
+                          [("weights", str(weights)), ("data", str(args.out / "tabletop"))], len(images),
                           evaluate(gt, results_entries(tracks, video["id"])), "its generated ground truth")
     print(f"report of the tracking, with its scores: {report}")
     return 0
@@ -189,6 +189,7 @@ def cmd_track(args) -> int:
     import shlex
 
     from stow.track.run import load_tracker, track_dataset, track_frames
+    from stow.track_report import RunReport
 
     if (args.input is None) == (args.data is None):
         raise ValueError("give either --input (frames of one sequence) or --data (a dataset folder)")
@@ -215,14 +216,15 @@ def cmd_track(args) -> int:
 
         print(f"tracking with the shipped {describe(args.scene, tracker.model.cfg.in_channels == 4)} weights "
               f"{args.weights.name}")
-    details = [("command", shlex.join(["stow", *args.argv])), ("weights", str(args.weights))]
+    report = RunReport(args.report_frames, args.gt,
+                       [("command", shlex.join(["stow", *args.argv])), ("weights", str(args.weights))])
     if args.data is not None:
         results = track_dataset(tracker, args.data, args.out, progress=not args.quiet, labelme=args.labelme,
-                                gt=args.gt, report_videos=args.report_videos, details=details)
+                                report=report, report_videos=args.report_videos)
         print(f"wrote {results}{', labelme/' if args.labelme else ''} and {args.out / 'report.html'}")
     else:
         tracks = track_frames(tracker, args.input, args.out, args.depth, labelme=args.labelme, gt=args.gt,
-                              details=details)
+                              report=report)
         print(f"wrote {args.out / 'results.json'}, masks/, overlays/{', labelme/' if args.labelme else ''} and "
               f"{args.out / 'report.html'}: {len(tracks)} tracks")
     return 0
@@ -350,6 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                "dataset): report.html then shows the run's AP and HOTA")
     track.add_argument("--report-videos", type=int, default=3,
                        help="with --data: how many videos report.html pictures (default 3; scores cover all)")
+    track.add_argument("--report-frames", type=int, default=30,
+                       help="how many frames of each sequence report.html pictures (default 30: each frame pictured "
+                            "adds to the page, and a long sequence in full would be too big to open; scores cover all)")
     track.add_argument("--quiet", action="store_true")
     track.set_defaults(func=cmd_track)
 

@@ -1,21 +1,22 @@
 """report.html of a `stow track` run: one self-contained page (every picture inline, no network) that
 shows each frame with its numbered, coloured tracks (one colour and number per track in every frame),
 a strip per track of where it was seen, the scores, an animation of the sequence and, when ground
-truth was given, the run's video AP, image AP and tracking figures."""
+truth was given, the run's video AP, image AP and tracking figures. It reads tracks and scores them,
+so it sits above both stow.track and stow.eval, beside viz.py."""
 
 from __future__ import annotations
 
 import base64
 import html
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from stow.eval.evaluate import percent
+from stow.eval.evaluate import evaluate, percent
 from stow.fileio import atomic_write_text
-from stow.track.tracker import Track
+from stow.track.run import TrackedSequence
 from stow.viz import colour_of, frame_masks, overlay
 
 FRAME_WIDTH = 480  # pixels across a frame picture in the page
@@ -35,15 +36,6 @@ figcaption { font-size: 0.85em; color: #555; }
 .unseen { background: #ddd; color: #888; width: 64px; height: 64px; }
 td.cell { padding: 1px; }
 """
-
-
-@dataclass
-class ReportSequence:
-    """One tracked sequence: its name, RGB frames and tracks."""
-
-    name: str
-    images: list[np.ndarray]
-    tracks: list[Track]
 
 
 def data_uri(rgb: np.ndarray, ext: str = ".jpg") -> str:
@@ -105,8 +97,9 @@ def metrics_html(metrics: dict, source: str) -> str:
             f"(ID switches as a count).</p>\n<table id=\"metrics\">{''.join(rows)}</table>")
 
 
-def sequence_html(sequence: ReportSequence) -> str:
-    images, tracks = sequence.images, sequence.tracks
+def sequence_html(sequence: TrackedSequence, frames: int) -> str:
+    """The sequence's section: its first `frames` frames pictured; track scores and counts cover all."""
+    images, tracks, length = sequence.images[:frames], sequence.tracks, len(sequence.images)
     pictures = [shrink(overlay(image, frame_masks(tracks, t))) for t, image in enumerate(images)]
     header = "".join(f"<th>{t}</th>" for t in range(len(images)))
     rows = []
@@ -117,15 +110,17 @@ def sequence_html(sequence: ReportSequence) -> str:
             if mask is not None else '<td class="cell"><div class="unseen">&ndash;</div></td>'
             for t, (image, mask) in enumerate(zip(images, track.masks)))
         seen = sum(m is not None for m in track.masks)
-        rows.append(f"<tr><td>{swatch(track.id)}</td><td>{track.score:.2f}</td><td>{seen} of {len(images)}</td>"
+        rows.append(f"<tr><td>{swatch(track.id)}</td><td>{track.score:.2f}</td><td>{seen} of {length}</td>"
                     f"{cells}</tr>")
     figures = "".join(
         f'<figure><img alt="frame {t}" src="{data_uri(p)}"><figcaption>frame {t}: '
         f"{sum(tr.masks[t] is not None for tr in tracks)} objects</figcaption></figure>"
         for t, p in enumerate(pictures))
+    cut = (f"<p class=\"cut\">Pictures of the first {len(images)} of the {length} frames (--report-frames sets how "
+           "many); the scores and the seen counts cover all of them.</p>\n") if len(images) < length else ""
     return f"""<section>
-<h2>{html.escape(sequence.name)}: {len(images)} frames, {len(tracks)} tracks</h2>
-<figure><img class="animation" alt="animation of {html.escape(sequence.name)}" src="{animation_uri(pictures)}">
+<h2>{html.escape(sequence.name)}: {length} frames, {len(tracks)} tracks</h2>
+{cut}<figure><img class="animation" alt="animation of {html.escape(sequence.name)}" src="{animation_uri(pictures)}">
 <figcaption>The sequence, {FRAME_MS} ms a frame.</figcaption></figure>
 <h3>Tracks</h3>
 <p>Score: the track's mean existence score over the frames it was seen in. Each strip shows the track in every
@@ -136,9 +131,11 @@ frame: its object where it was seen, a grey cell where not.</p>
 </section>"""
 
 
-def write_report(path: str | Path, sequences: list[ReportSequence], details: list[tuple[str, str]],
+def write_report(path: str | Path, sequences: list[TrackedSequence], details: list[tuple[str, str]], frames: int,
                  metrics: dict | None = None, metrics_source: str = "", note: str = "") -> Path:
-    """Write the page. `details` are (name, value) lines about the run; `note` a sentence on what the
+    """Write the page. `details` are (name, value) lines about the run; `frames` how many frames of
+    each sequence to picture (each costs a frame picture, an animation frame and a cell per track,
+    so a long sequence in full would make a page too big to open); `note` a sentence on what else the
     pictures leave out (e.g. videos past the first few of a dataset)."""
     facts = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in details)
     page = f"""<!DOCTYPE html>
@@ -148,7 +145,27 @@ def write_report(path: str | Path, sequences: list[ReportSequence], details: lis
 <table id="details">{facts}</table>
 {metrics_html(metrics, metrics_source) if metrics else ''}
 {f'<p>{html.escape(note)}</p>' if note else ''}
-{''.join(sequence_html(s) for s in sequences)}
+{''.join(sequence_html(s, frames) for s in sequences)}
 </body></html>
 """
     return atomic_write_text(path, page)
+
+
+@dataclass
+class RunReport:
+    """How a `stow track` run writes its report.html: the frames pictured per sequence, the ground
+    truth its results are scored against (none: no scores) and the run's details (command,
+    weights). stow.track.run calls it with what it tracked, before its outputs are swapped in."""
+
+    frames: int
+    gt: Path | None = None
+    details: list[tuple[str, str]] = field(default_factory=list)
+
+    def __post_init__(self):
+        if self.frames < 1:
+            raise ValueError(f"--report-frames {self.frames}: give 1 or more frames to picture")
+
+    def __call__(self, path: Path, sequences: list[TrackedSequence], results: list[dict],
+                 about: list[tuple[str, str]], note: str = "") -> Path:
+        metrics = evaluate(self.gt, results) if self.gt is not None else None
+        return write_report(path, sequences, [*self.details, *about], self.frames, metrics, str(self.gt), note)

@@ -1,13 +1,28 @@
-"""Reading frames: RGB images and 16-bit depth PNGs, with one clear error per unreadable file."""
+"""Frames on disk: reading RGB images and 16-bit depth PNGs (one clear error per unreadable file),
+their order by name, and the names stow gives the frames it writes."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}  # what stow reads as frames
+
+
+def name_order(path: str | Path) -> tuple:
+    """Sort key of a frame's file name in capture order as people number frames: the numbers in it by
+    value (img2 before img10), the rest as text, and the whole name last (img2 before img02)."""
+    name = Path(path).name
+    return [(0, int(part), "") if part.isdigit() else (1, 0, part) for part in re.split(r"(\d+)", name)], name
+
+
+def frame_stems(count: int) -> list[str]:
+    """The names of `count` frames that stow writes: 000, 001, ..., with as many digits as the last needs."""
+    digits = max(3, len(str(count - 1)))
+    return [f"{t:0{digits}d}" for t in range(count)]
 
 
 def imread(path: str | Path, flags: int) -> np.ndarray | None:

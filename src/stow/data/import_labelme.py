@@ -1,10 +1,11 @@
 """`stow data import labelme`: a folder of frames labelled in labelme becomes a YouTube-VIS dataset.
 
-The folder holds one labelme file per frame (a sequence, in name order), or one sub-folder per
-sequence. An object's identity is its (label, group_id) pair: shapes sharing both are one object in
+The folder holds one labelme file per frame (a sequence, in name order: numbers by value, img2
+before img10), or one sub-folder per sequence. An object's identity is its (label, group_id) pair: shapes sharing both are one object in
 a frame (its parts), and the same pair in another frame of the sequence is the same object, so both
 "mug-1, mug-2" labels and "item" with group ids work. Shapes are painted in file order, later ones
-over earlier ones, as labelme draws them, so each pixel belongs to one object.
+over earlier ones, as labelme draws them, so each pixel belongs to one object. Frames are read,
+copied and their masks RLE-encoded one at a time, so memory holds one frame's pixels, not a sequence's.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import cv2
 import numpy as np
 
 from stow.data import ytvis
-from stow.data.images import IMAGE_SUFFIXES, imread
+from stow.data.images import IMAGE_SUFFIXES, imread, name_order
 from stow.data.labelme import LabelFile, Shape, read_label_file, shape_mask
 from stow.fileio import replace_folder
 
@@ -25,7 +26,9 @@ SOURCE = "labelme"  # info.source of an imported dataset: a rerun may replace su
 
 
 @dataclass
-class Frame:
+class LabelledFrame:
+    """A labelme file and the size of the image it labels."""
+
     label_file: LabelFile
     height: int
     width: int
@@ -42,12 +45,13 @@ def sequences(root: Path) -> list[tuple[str, list[Path]]]:
     """(name, labelme files in name order) of each sequence: ROOT itself, or each sub-folder of it."""
     if not root.is_dir():
         raise ValueError(f"{root} is not a folder of labelme files")
-    files = sorted(root.glob("*.json"))
-    folders = sorted(d for d in root.iterdir() if d.is_dir() and any(d.glob("*.json")))
+    files = sorted(root.glob("*.json"), key=name_order)
+    folders = sorted((d for d in root.iterdir() if d.is_dir() and any(d.glob("*.json"))), key=name_order)
     if files and folders:
         raise ValueError(f"{root} holds labelme files and sub-folders of them ({folders[0].name}/); put every "
                          "sequence in its own sub-folder, or all frames of one sequence in the folder itself")
-    found = [(root.name, files)] if files else [(d.name, sorted(d.glob("*.json"))) for d in folders]
+    found = [(root.resolve().name, files)] if files else [(d.name, sorted(d.glob("*.json"), key=name_order))
+                                                          for d in folders]
     if not found:
         raise ValueError(f"{root} holds no labelme files (*.json), neither in it nor in its sub-folders")
     for name, paths in found:
@@ -61,7 +65,7 @@ def sequences(root: Path) -> list[tuple[str, list[Path]]]:
     return found
 
 
-def read_frame(path: Path) -> Frame:
+def read_frame(path: Path) -> LabelledFrame:
     """A labelme file and its image: the embedded imageData where there is one (labelme shows that
     one), else the file at imagePath; its size must be the one the labelme file states."""
     label_file = read_label_file(path)
@@ -78,13 +82,17 @@ def read_frame(path: Path) -> Frame:
         raise ValueError(f"{path}: {source} cannot be read as an image")
     height, width = image.shape[:2]
     stated = (label_file.height, label_file.width)
+    if None in stated and stated != (None, None):
+        given, missing = ("imageHeight", "imageWidth") if label_file.width is None else ("imageWidth", "imageHeight")
+        raise ValueError(f"{path} gives {given} but no {missing}; give both (its image is {width}x{height}, width x "
+                         "height) or neither")
     if stated != (None, None) and stated != (height, width):
         raise ValueError(f"{path} says its image is {label_file.width}x{label_file.height}, but {source} is "
                          f"{width}x{height}; the labels were made on another image (width x height)")
-    return Frame(label_file, height, width)
+    return LabelledFrame(label_file, height, width)
 
 
-def frame_masks(frame: Frame) -> dict[tuple, np.ndarray]:
+def identity_masks(frame: LabelledFrame) -> dict[tuple, np.ndarray]:
     """{identity: mask} of one frame, in order of first shape; later shapes win overlapping pixels."""
     path, shapes = frame.label_file.path, frame.label_file.shapes
     by_identity: dict[tuple, list[Shape]] = {}
@@ -109,13 +117,36 @@ def frame_masks(frame: Frame) -> dict[tuple, np.ndarray]:
     return {identity: owner == k for k, identity in enumerate(order)}
 
 
-def _annotation(identity: tuple, masks: list[np.ndarray | None], video: dict) -> dict:
-    segmentations = [ytvis.encode_mask(m) if m is not None and m.any() else None for m in masks]
+def _annotation(identity: tuple, segmentations: list[dict | None], video: dict) -> dict:
     boxes = [ytvis.mask_area_and_box(s) if s else (None, None) for s in segmentations]
     return {"video_id": video["id"], "category_id": 1, "iscrowd": 0, "height": video["height"],
             "width": video["width"], "length": video["length"], "segmentations": segmentations,
             "areas": [a for a, _ in boxes], "bboxes": [b for _, b in boxes],
             "identity": {"label": identity[0], "group_id": identity[1]}}
+
+
+def import_sequence(folder: Path, video_id: int, name: str, paths: list[Path]) -> tuple[dict, list[dict]]:
+    """The video and annotations (ids from 1) of one sequence, its frames copied into FOLDER/videos/NAME/rgb/."""
+    file_names, seen = [], {}  # seen: identity -> {frame index: RLE}, identities in order of first shape
+    for t, path in enumerate(paths):
+        frame = read_frame(path)
+        if t == 0:
+            width, height = frame.width, frame.height
+        elif (frame.width, frame.height) != (width, height):
+            raise ValueError(f"frame {path} is {frame.width}x{frame.height} but the first frame of its sequence, "
+                             f"{paths[0]}, is {width}x{height}; every frame of a sequence must have one size")
+        file_names.append(f"videos/{name}/rgb/{path.stem}{frame.label_file.image_path.suffix.lower()}")
+        (folder / file_names[-1]).parent.mkdir(parents=True, exist_ok=True)
+        frame.copy_image(folder / file_names[-1])
+        for identity, mask in identity_masks(frame).items():
+            seen.setdefault(identity, {})
+            if mask.any():  # an object painted over here is not seen here
+                seen[identity][t] = ytvis.encode_mask(mask)
+    video = {"id": video_id, "name": name, "width": width, "height": height, "length": len(paths),
+             "file_names": file_names}
+    annotations = [_annotation(identity, [rles.get(t) for t in range(len(paths))], video)
+                   for identity, rles in seen.items() if rles]  # an object painted over everywhere is seen nowhere
+    return video, annotations
 
 
 def check_output(out: Path) -> None:
@@ -136,33 +167,15 @@ def import_labelme(root: str | Path, out: str | Path) -> Path:
     root, out = Path(root), Path(out)
     found = sequences(root)
     check_output(out)
-    videos, annotations = [], []
-    frames_of = {}
-    for video_id, (name, paths) in enumerate(found, start=1):
-        frames = [read_frame(p) for p in paths]
-        sizes = {(f.width, f.height) for f in frames}
-        if len(sizes) > 1:
-            raise ValueError(f"the frames of sequence {paths[0].parent} have sizes {sorted(sizes)}; every frame of a "
-                             "sequence must have one size")
-        names = [f"videos/{name}/rgb/{p.stem}{f.label_file.image_path.suffix.lower()}" for p, f in zip(paths, frames)]
-        video = {"id": video_id, "name": name, "width": frames[0].width, "height": frames[0].height,
-                 "length": len(frames), "file_names": names}
-        per_frame = [frame_masks(f) for f in frames]
-        identities = list(dict.fromkeys(identity for masks in per_frame for identity in masks))
-        for identity in identities:
-            annotation = _annotation(identity, [masks.get(identity) for masks in per_frame], video)
-            if any(annotation["segmentations"]):  # an object painted over everywhere is seen nowhere
-                annotations.append({"id": len(annotations) + 1, **annotation})
-        videos.append(video)
-        frames_of[video_id] = frames
 
     def write(folder: Path) -> None:
-        for video in videos:
-            for name, frame in zip(video["file_names"], frames_of[video["id"]]):
-                (folder / name).parent.mkdir(parents=True, exist_ok=True)
-                frame.copy_image(folder / name)
+        videos, annotations = [], []
+        for video_id, (name, paths) in enumerate(found, start=1):
+            video, objects = import_sequence(folder, video_id, name, paths)
+            videos.append(video)
+            annotations += [{"id": len(annotations) + k, **a} for k, a in enumerate(objects, start=1)]
         info = {"description": f"imported from the labelme files in {root}", "source": SOURCE}
         ytvis.write_json_atomic(folder / "annotations.json", ytvis.dataset_file(videos, annotations, info))
 
-    replace_folder(out, write)
+    replace_folder(out, write)  # an error or a kill leaves an earlier import whole
     return out / "annotations.json"

@@ -36,7 +36,7 @@ class Shape:
     group_id: int | None
     shape_type: str
     points: np.ndarray  # [n, 2] float x, y
-    mask: np.ndarray | None = None  # shape_type "mask": the boolean patch whose top-left pixel is points[0]
+    mask: np.ndarray | None = None  # shape_type "mask": the boolean patch whose top-left pixel is points[0], truncated
 
     @property
     def identity(self) -> tuple[str, int | None]:
@@ -139,7 +139,7 @@ def shape_mask(shape: Shape, height: int, width: int) -> np.ndarray:
     off, as labelme's exporters do."""
     if shape.shape_type == "mask":
         canvas = np.zeros((height, width), bool)
-        x, y = np.round(shape.points[0]).astype(int)
+        x, y = shape.points[0].astype(int)  # labelme places the patch at its first point, truncated
         patch = shape.mask
         top, left = max(y, 0), max(x, 0)
         bottom, right = min(y + patch.shape[0], height), min(x + patch.shape[1], width)

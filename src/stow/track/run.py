@@ -1,10 +1,15 @@
-"""`stow track`: frames on disk in, YouTube-VIS results, instance-id images and overlays out."""
+"""`stow track`: frames on disk in, YouTube-VIS results, instance-id images and overlays out.
+
+The report (report.html, which scores the results) sits above this module and stow.eval: the
+caller hands it in as `report`, a callable such as stow.track_report.RunReport, and it is called
+with the tracked sequences before the outputs are swapped in."""
 
 from __future__ import annotations
 
 import glob
 import json
-import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -13,14 +18,25 @@ from tqdm import tqdm
 
 from stow.baselines.video_queries import VideoQueryTracker
 from stow.data import ytvis
-from stow.data.images import IMAGE_SUFFIXES, read_depth, read_rgb
-from stow.data.labelme import frame_shapes, label_file_json, write_label_file
-from stow.eval.evaluate import evaluate
+from stow.data.images import IMAGE_SUFFIXES, frame_stems, name_order, read_depth, read_rgb
 from stow.fileio import atomic_write_text, replace_folder
-from stow.track.report import ReportSequence, write_report
+from stow.track.prelabels import check_unchanged, folder_names, record_written, write_prelabels
 from stow.track.tracker import Track, Tracker
 from stow.viz import frame_masks, overlay, save_png
 from stow.weights import input_size, load_model, tracker_settings
+
+
+@dataclass
+class TrackedSequence:
+    """One tracked sequence, as a report pictures it: its name, RGB frames and tracks."""
+
+    name: str
+    images: list[np.ndarray]
+    tracks: list[Track]
+
+
+# report(path, sequences, results, about, note): writes report.html (see stow.track_report.RunReport)
+Report = Callable[[Path, list[TrackedSequence], list[dict], list[tuple[str, str]], str], Path]
 
 
 def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker | VideoQueryTracker:
@@ -34,10 +50,11 @@ def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker
 
 
 def frame_paths(source: str) -> list[Path]:
-    """The frames of a folder (sorted by name) or of a glob pattern (sorted), in that order."""
+    """The frames of a folder or of a glob pattern, in name order (numbers by value: img2 before img10)."""
     path = Path(source)
-    paths = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if path.is_dir() \
-        else [Path(p) for p in sorted(glob.glob(source))]
+    paths = [p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES] if path.is_dir() \
+        else [Path(p) for p in glob.glob(source)]
+    paths.sort(key=name_order)
     if not paths:
         raise ValueError(f"no frames found at {source} (a folder of images or a glob like 'shots/*.png')")
     return paths
@@ -55,14 +72,14 @@ def results_entries(tracks: list[Track], video_id: int) -> list[dict]:
 def write_sequence(out: Path, images: list[np.ndarray], tracks: list[Track]) -> None:
     """OUT/masks/NNN.png (16-bit, pixel = track id, 0 = background) and OUT/overlays/NNN.png."""
     (out / "masks").mkdir(parents=True, exist_ok=True)
-    for t, image in enumerate(images):
+    for t, (stem, image) in enumerate(zip(frame_stems(len(images)), images)):
         ids = np.zeros(image.shape[:2], np.uint16)
         masks = frame_masks(tracks, t)
         for track_id, mask in masks.items():
             ids[mask] = track_id
-        if not cv2.imwrite(str(out / "masks" / f"{t:03d}.png"), ids):
-            raise ValueError(f"cannot write {out / 'masks' / f'{t:03d}.png'}")
-        save_png(out / "overlays" / f"{t:03d}.png", overlay(image, masks))
+        if not cv2.imwrite(str(out / "masks" / f"{stem}.png"), ids):
+            raise ValueError(f"cannot write {out / 'masks' / f'{stem}.png'}")
+        save_png(out / "overlays" / f"{stem}.png", overlay(image, masks))
 
 
 def check_sizes(paths: list[Path], images: list[np.ndarray], depth_paths: list[Path] = (),
@@ -76,19 +93,6 @@ def check_sizes(paths: list[Path], images: list[np.ndarray], depth_paths: list[P
         if depth.shape != images[0].shape[:2]:
             raise ValueError(f"depth image {path} is {depth.shape[1]}x{depth.shape[0]} but its frame {frame} is "
                              f"{images[0].shape[1]}x{images[0].shape[0]}; give depth aligned to the colour frames")
-
-
-def write_labelme(folder: Path, paths: list[Path], images: list[np.ndarray], tracks: list[Track]) -> None:
-    """FOLDER/NNN.json: frame NNN's tracked masks as labelme polygons (identity = track id, as the group
-    id), beside a copy of the frame, so that `labelme FOLDER` opens them for correcting and
-    `stow data import labelme FOLDER` reads the corrections back."""
-    folder.mkdir(parents=True, exist_ok=True)
-    scores = {track.id: track.score for track in tracks}
-    for t, (path, image) in enumerate(zip(paths, images)):
-        name = f"{t:03d}{path.suffix.lower()}"
-        shutil.copyfile(path, folder / name)
-        shapes = frame_shapes(frame_masks(tracks, t), scores)
-        write_label_file(folder / f"{t:03d}.json", label_file_json(shapes, name, *image.shape[:2]))
 
 
 def ground_truth_video(gt: Path, frames: int) -> dict:
@@ -106,7 +110,8 @@ TRACK_OUTPUT = {"results.json", "frames.json", "masks", "overlays", "labelme", "
 
 
 def check_output_folder(out: Path) -> None:
-    """`stow track --input` replaces its output folder whole, so it must hold nothing but an earlier output."""
+    """`stow track --input` replaces its output folder whole, so it must hold nothing but an earlier
+    output, and no labelme/ files that a person has corrected since."""
     existing = next(p for p in (out, *out.absolute().parents) if p.exists())
     if not existing.is_dir():
         raise ValueError(f"--out {out}: {existing} is a file; give a folder for results.json, masks/ and overlays/")
@@ -114,12 +119,14 @@ def check_output_folder(out: Path) -> None:
     if foreign:
         raise ValueError(f"--out {out} holds {foreign[0]}, which stow track did not write, and would be replaced whole; "
                          "give a new folder or one of an earlier stow track")
+    check_unchanged(out / "labelme")
 
 
 def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | None = None, labelme: bool = False,
-                 gt: Path | None = None, details: list[tuple[str, str]] = ()) -> list[Track]:
-    """Track one sequence of frames into OUT: results.json, masks/, overlays/, frames.json, report.html
-    (scored against `gt`, the annotations of this sequence, when given) and, with `labelme`, labelme/."""
+                 gt: Path | None = None, report: Report | None = None) -> list[Track]:
+    """Track one sequence of frames into OUT: results.json (for the video of `gt`, the annotations of
+    this sequence, when given), masks/, overlays/, frames.json, with `labelme` labelme/, and with
+    `report` report.html."""
     paths = frame_paths(source)
     images = [read_rgb(p) for p in paths]
     depth_paths, depths = [], None
@@ -133,17 +140,18 @@ def track_frames(tracker: Tracker, source: str, out: Path, depth_source: str | N
     video_id = ground_truth_video(gt, len(paths))["id"] if gt is not None else 1  # before the work
     tracks = tracker.track(images, depths)
     results = results_entries(tracks, video_id)
-    metrics = evaluate(gt, results) if gt is not None else None
-    about = [*details, ("frames", f"{len(paths)} from {source}"), ("tracks", str(len(tracks)))]
 
     def write(folder: Path) -> None:
         ytvis.write_json_atomic(folder / "results.json", results)
         write_sequence(folder, images, tracks)
         atomic_write_text(folder / "frames.json", json.dumps([str(p) for p in paths], indent=1))
         if labelme:
-            write_labelme(folder / "labelme", paths, images, tracks)
-        name = Path(source).name if Path(source).is_dir() else source  # a folder's name, or the glob
-        write_report(folder / "report.html", [ReportSequence(name, images, tracks)], about, metrics, str(gt))
+            write_prelabels(folder / "labelme", paths, images, tracks)
+            record_written(folder / "labelme")
+        if report is not None:
+            name = Path(source).name if Path(source).is_dir() else source  # a folder's name, or the glob
+            about = [("frames", f"{len(paths)} from {source}"), ("tracks", str(len(tracks)))]
+            report(folder / "report.html", [TrackedSequence(name, images, tracks)], results, about, "")
 
     replace_folder(out, write)  # a kill or an error leaves the old output whole, never a mix with stale masks
     return tracks
@@ -167,36 +175,46 @@ def read_video(root: Path, video: dict, in_channels: int = 3) -> tuple[list[np.n
 
 
 def track_dataset(tracker: Tracker, root: Path, out: Path, progress: bool = True, labelme: bool = False,
-                  gt: Path | None = None, report_videos: int | None = None,
-                  details: list[tuple[str, str]] = ()) -> Path:
+                  report: Report | None = None, report_videos: int = 3) -> Path:
     """Track every video of a YouTube-VIS dataset folder into OUT/results.json; with `labelme`, each
-    video's frames and labelme files into OUT/labelme/VIDEO/; with `report_videos`, OUT/report.html
-    showing that many videos (and the scores of all against `gt`, when given)."""
+    video's frames and labelme files into OUT/labelme/VIDEO/ (replacing an earlier labelme/ whole, if
+    nobody has changed it); with `report`, OUT/report.html picturing the first `report_videos` videos."""
     data = ytvis.load(Path(root) / "annotations.json")
     if tracker.model.cfg.in_channels == 4 and not ytvis.has_depth(data["videos"]):  # before any work is done
         raise ValueError(f"these weights take RGB-D frames, but videos of {root} list no depth images "
                          "(depth_file_names); use RGB weights")
-    if report_videos is not None and report_videos < 0:
+    if report_videos < 0:
         raise ValueError(f"--report-videos {report_videos}: give 0 or more videos to show")
+    if labelme:
+        check_unchanged(out / "labelme")
+    videos = data["videos"]
+    names = [str(video.get("name", f"video-{video['id']}")) for video in videos]
     results, pictured = [], []
-    for k, video in enumerate(tqdm(data["videos"], desc="tracking", unit="video", disable=not progress)):
-        images, depths = read_video(root, video, tracker.model.cfg.in_channels)
-        tracks = tracker.track(images, depths)
-        results += results_entries(tracks, video["id"])
-        name = str(video.get("name", f"video-{video['id']}"))
-        if labelme:
-            write_labelme(out / "labelme" / str(name), [Path(root) / n for n in video["file_names"]], images, tracks)
-        if report_videos is not None and k < report_videos:
-            pictured.append(ReportSequence(f"{name} (video {video['id']})", images, tracks))
+
+    def track_all(labelme_folder: Path | None) -> None:
+        for k, (video, name, folder) in enumerate(tqdm(list(zip(videos, names, folder_names(names))), desc="tracking",
+                                                       unit="video", disable=not progress)):
+            images, depths = read_video(root, video, tracker.model.cfg.in_channels)
+            tracks = tracker.track(images, depths)
+            results.extend(results_entries(tracks, video["id"]))
+            if labelme_folder is not None:
+                write_prelabels(labelme_folder / folder, [Path(root) / n for n in video["file_names"]], images, tracks)
+            if report is not None and k < report_videos:
+                pictured.append(TrackedSequence(f"{name} (video {video['id']})", images, tracks))
+        if labelme_folder is not None:
+            record_written(labelme_folder)
+
+    if labelme:
+        replace_folder(out / "labelme", track_all)  # no stale files of an earlier run stay beside the new ones
+    else:
+        track_all(None)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "results.json"
     ytvis.write_json_atomic(path, results)
-    if report_videos is not None:
-        shown = len(pictured)
-        note = "" if shown == len(data["videos"]) else \
-            f"Pictures of the first {shown} of the {len(data['videos'])} videos (--report-videos sets how many)."
-        count = len(data["videos"])
-        about = [*details, ("data", f"{count} video{'s' * (count != 1)} of {root}"), ("tracks", str(len(results)))]
-        write_report(out / "report.html", pictured, about, evaluate(gt, results) if gt is not None else None, str(gt),
-                     note)
+    if report is not None:
+        count = len(videos)
+        note = "" if len(pictured) == count else \
+            f"Pictures of the first {len(pictured)} of the {count} videos (--report-videos sets how many)."
+        about = [("data", f"{count} video{'s' * (count != 1)} of {root}"), ("tracks", str(len(results)))]
+        report(out / "report.html", pictured, results, about, note)
     return path
