@@ -3,19 +3,9 @@
 # Give the weights and the data on the command line (docs/own-data.md):
 #   stow train --config configs/finetune-small.yaml --data MINE --out RUN \
 #     train.init_weights=src/stow/pretrained/tabletop-cpu.safetensors [train.val_data=HELD_OUT]
-# The model section must be the one the weights were trained with: here the CPU default's
-# (configs/cpu-tabletop.yaml), which the shipped tabletop weights use.
-model:
-  backbone: mobilenet_v2
-  hidden_dim: 128
-  num_queries: 30
-  nheads: 4
-  dim_feedforward: 512
-  dec_layers: 4
-  enc_layers: 1
-  mask_dim: 64
-  track_dim: 64
-  multi_frame: true
+# No model section: the network is stow's default, the CPU configuration, which the shipped tabletop
+# weights use. For weights of another network, give its keys (model.hidden_dim=256 ...): train.init_weights
+# refuses a network other than the file's and names the keys in which they differ.
 loss:
   num_points: 4096
   contrastive_weight: 1.0

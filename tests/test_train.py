@@ -178,8 +178,14 @@ def test_a_run_can_start_from_a_whole_network_and_counts_its_iterations(plain_ta
     after = load_model(second).state_dict()
     moved = max(float((after[k].float() - v.float()).abs().max()) for k, v in start.items())
     assert moved < 1e-6  # every weight started from the file (the decoder too), and a tiny lr keeps it there
-    with pytest.raises(ValueError, match="does not hold this config's network"):
-        train(load_config(None, TINY_MODEL + [f"train.data={plain_tabletop_dir}", f"train.out={tmp_path / 'c'}",
-                                              "model.num_queries=5", f"train.init_weights={first}"]), progress=False)
+    for other, named in (("model.num_queries=5", "model.num_queries is 5 here but 8 there"),
+                         ("model.dec_layers=1", "model.dec_layers is 1 here but 2 there")):  # tensors of fitting shapes
+        with pytest.raises(ValueError, match=f"holds another network than this config's \\({named}\\)"):
+            train(load_config(None, TINY_MODEL + [f"train.data={plain_tabletop_dir}", f"train.out={tmp_path / 'c'}",
+                                                  other, f"train.init_weights={first}"]), progress=False)
+    third = train(load_config(None, TINY_MODEL + [f"train.data={plain_tabletop_dir}", f"train.out={tmp_path / 'd'}",
+                                                  "train.iterations=1", "model.dropout=0.1",
+                                                  f"train.init_weights={first}"]), progress=False)
+    assert read_metadata(third)["trained_iterations"] == "4"  # dropout shapes no weights: the file starts the run
     with pytest.raises(ValueError, match="set one of them"):
         load_config(None, [f"train.init_weights={first}", f"train.init_encoder={first}"])

@@ -63,16 +63,20 @@ def tracker_settings(path: str | Path) -> TrackerConfig:
     return tracker_config(values, f"weights file {path} has tracker settings this version of stow cannot use")
 
 
+def saved_model_config(path: str | Path) -> ModelConfig:
+    """The model configuration a weights file was trained with (keys it predates take their defaults)."""
+    try:
+        values = json.loads(read_metadata(path)["model_config"])
+    except json.JSONDecodeError as e:
+        raise ValueError(f"weights file {path} has a model configuration that is not valid JSON ({e})") from None
+    return model_config(values, f"weights file {path} describes a network this version of stow cannot build")
+
+
 def load_model(path: str | Path, device: str | torch.device = "cpu"):
     """Rebuild the network described by a weights file and load its weights (strictly)."""
     from stow.model import build_model
 
-    metadata = read_metadata(path)
-    try:
-        values = json.loads(metadata["model_config"])
-    except json.JSONDecodeError as e:
-        raise ValueError(f"weights file {path} has a model configuration that is not valid JSON ({e})") from None
-    cfg = model_config(values, f"weights file {path} describes a network this version of stow cannot build")
+    cfg = saved_model_config(path)
     cfg.pretrained = False  # the file holds every weight; no ImageNet file needed
     model = build_model(cfg)
     try:

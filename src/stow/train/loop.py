@@ -24,7 +24,7 @@ from safetensors.torch import load_file
 from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
-from stow.config import Config
+from stow.config import Config, ModelConfig
 from stow.data import ytvis
 from stow.data.dataset import SequenceDataset, collate
 from stow.fileio import atomic_write, atomic_write_text
@@ -33,7 +33,7 @@ from stow.model.backbone import widen_first_conv
 from stow.model.stow import SegmentationNetwork
 from stow.train.losses import STOWCriterion
 from stow.train.video_losses import VideoCriterion, VITACriterion
-from stow.weights import read_metadata, save_weights
+from stow.weights import read_metadata, save_weights, saved_model_config
 
 POINTER = "checkpoint.json"
 CRITERION_PREFIX = "criterion."
@@ -75,9 +75,32 @@ def load_encoder(model: SegmentationNetwork, path: str | Path) -> None:
     _load_part(model, path, ENCODER_PREFIXES, "encoder", "match model.backbone, hidden_dim and mask_dim")
 
 
+WEIGHTLESS_KEYS = {"pretrained", "backbone_weights", "dropout"}  # how a network starts or trains, not its weights
+VITA_KEYS = {"object_enc_layers", "object_dec_layers"}  # weights of VITA's object layers only
+
+
+def network_differences(cfg: ModelConfig, saved: ModelConfig) -> list[str]:
+    """The model keys in which a run's network differs from the one a weights file holds: every key
+    but WEIGHTLESS_KEYS (and VITA_KEYS outside VITA); RGB weights starting an RGB-D network is no
+    difference (see load_encoder). Tensor shapes alone miss some, e.g. fewer decoder layers."""
+    own, theirs = asdict(cfg), asdict(saved)
+    ignored = WEIGHTLESS_KEYS | (VITA_KEYS if "vita" not in (cfg.architecture, saved.architecture) else set())
+    return [key for key in own if key not in ignored and own[key] != theirs[key]
+            and not (key == "in_channels" and (theirs[key], own[key]) == (3, 4))]
+
+
 def load_network(model: SegmentationNetwork, path: str | Path) -> None:
     """Start every weight of the network from a weights file (fine-tuning, or a long run carried on
-    from its last shipped weights); RGB weights can start an RGB-D network as in `load_encoder`."""
+    from its last shipped weights); RGB weights can start an RGB-D network as in `load_encoder`. The
+    run's model section must describe the file's network (network_differences)."""
+    saved = saved_model_config(path)
+    differing = network_differences(model.cfg, saved)
+    if differing:
+        shown = ", ".join(f"model.{k} is {getattr(model.cfg, k)!r} here but {getattr(saved, k)!r} there"
+                          for k in differing)
+        raise ValueError(f"train.init_weights {path} holds another network than this config's ({shown}); set those "
+                         f"keys as the file has them (e.g. model.{differing[0]}={getattr(saved, differing[0])}) or "
+                         "start from other weights")
     _load_part(model, path, ("",), "network", "use the model section the file was trained with "
                "(its metadata's model_config)")
 
