@@ -15,7 +15,7 @@ from stow.robot.levels import LEVELS
 from stow.robot.outcome import format_rate, score_pick
 from stow.robot.perception import Oracle, newborn_track, resolve_methods
 from stow.robot.run import pick_all
-from stow.robot.suction import LIFTED
+from stow.robot.suction import LIFTED, LIP_TRAVEL
 from stow.robot.trial import make_trial
 from stow.track.tracker import Track
 
@@ -117,7 +117,7 @@ def test_both_rules_aim_at_a_flat_square_on_a_plane_and_point_the_cup_at_the_cam
     for rule in ("centre", "flat-interior"):
         grasp = grasp_point(mask, depth, INTRINSICS, rule)
         assert abs(grasp.pixel[0] - 79.5) <= 1 and abs(grasp.pixel[1] - 59.5) <= 1
-        assert np.allclose(grasp.normal, [0, 0, -1], atol=1e-6) and grasp.roughness < 1e-6
+        assert np.allclose(grasp.normal, [0, 0, -1], atol=1e-6) and grasp.rim_gap < 1e-6
         assert grasp.point[2] == pytest.approx(0.8)
 
 
@@ -129,9 +129,9 @@ def test_the_flat_interior_avoids_a_crease_that_the_mask_centre_lands_on():
     mask[20:100, 40:120] = True  # centred on the crease
     centre = grasp_point(mask, depth, INTRINSICS, "centre")
     ours = grasp_point(mask, depth, INTRINSICS, "flat-interior")
-    assert abs(centre.pixel[0] - 79.5) <= 1 and centre.roughness > 0.002
+    assert abs(centre.pixel[0] - 79.5) <= 1 and centre.rim_gap > LIP_TRAVEL  # the lip would not close
     radius = FOCAL * FOOTPRINT / depth[mask].min()
-    assert abs(ours.pixel[0] - 79.5) > radius and ours.roughness < 1e-6  # wholly on one face
+    assert abs(ours.pixel[0] - 79.5) > radius and ours.rim_gap < 1e-6  # wholly on one face
     face = left if ours.pixel[0] < 79.5 else right
     assert np.allclose(ours.normal, np.array(face) / np.sqrt(2), atol=1e-6)  # and it is that face's normal
 

@@ -23,7 +23,7 @@ from stow.benchmark.methods import METHODS, Method
 from stow.pretrained import describe, shipped, weights_for_data
 from stow.robot.trial import VISIBLE_PIXELS, Trial
 from stow.track.tracker import Track, Tracker
-from stow.weights import input_size, load_model
+from stow.weights import input_size, load_model, tracker_settings
 
 ORACLE = "oracle"
 ALIASES = {"stow-no-mfa": "stow-single-frame"}  # the name for the ablation
@@ -55,7 +55,9 @@ class TrackingMethod:
 
     def __init__(self, method: Method, weights: Path, device: str = "cpu"):
         self.name, self.weights = method.name, Path(weights)
-        self.tracker = TRACKERS[method.tracker](load_model(weights, device), input_size(weights), **method.options)
+        settings = {"window": tracker_settings(weights).window} if method.tracker == "stow" else {}  # as stow track
+        self.tracker = TRACKERS[method.tracker](load_model(weights, device), input_size(weights),
+                                                **{**settings, **method.options})
 
     def name_target(self, trial: Trial) -> np.ndarray | None:
         depths = trial.depths if self.tracker.model.cfg.in_channels == 4 else None

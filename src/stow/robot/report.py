@@ -9,6 +9,7 @@ import re
 from pathlib import Path
 
 from stow.fileio import atomic_write_text
+from stow.benchmark.methods import METHODS
 from stow.robot.outcome import OUTCOMES
 
 BEGIN, END = "<!-- begin stow-pick -->", "<!-- end stow-pick -->"
@@ -38,19 +39,25 @@ def pick_section(summaries: dict[str, dict], report: Path) -> list[str]:
     for scene in [s for s in SCENES if s in summaries] + [s for s in summaries if s not in SCENES]:
         summary = summaries[scene]
         lines += [f"### {scene}", "",
-                  "| method | grasp point | level | success (95% interval) | trials | " + " | ".join(OUTCOMES[1:]) + " |",
-                  "|---|---|---|---|---|" + "---|" * (len(OUTCOMES) - 1)]
+                  "| method | grasp point | level | success (95% interval) | trials | " + " | ".join(OUTCOMES[1:])
+                  + " | why grasps failed |", "|---|---|---|---|---|" + "---|" * len(OUTCOMES)]
         for name, method in summary["methods"].items():
             for rule, by_level in method["results"].items():
                 for level, r in by_level.items():
                     low, high = r["interval"]
-                    lines.append(f"| {name} | {RULE_TITLES.get(rule, rule)} | {level} | {_percent(r['rate'])} "
+                    causes = ", ".join(f"{k.split(': ', 1)[1]} {n}" for k, n in r["details"].items()
+                                       if k.startswith("failed grasp"))
+                    lines.append(f"| {name} | {RULE_TITLES.get(rule, rule)} | {level} | {_percent(r['rate'])}% "
                                  f"({_percent(low)}-{_percent(high)}) | {r['trials']} | "
-                                 + " | ".join(str(r["outcomes"][o]) for o in OUTCOMES[1:]) + " |")
+                                 + " | ".join(str(r["outcomes"][o]) for o in OUTCOMES[1:]) + f" | {causes or '-'} |")
         weights = [f"{n}: `{m['weights']}`" for n, m in summary["methods"].items() if m["weights"]]
+        missing = [n for n in METHODS if n not in summary["methods"]]
         picture = Path(summary["picture"])
         lines += ["", f"Weights: {'; '.join(weights) or 'none (ground truth only)'}. "
-                  f"{summary['seconds_per_trial']:.1f} s per trial on this machine's CPU, all methods together.", "",
+                  f"{summary['seconds_per_trial']:.1f} s per trial on this machine's CPU, all methods together. "
+                  + (f"Not run for this scene: {', '.join(missing)} (`stow pick` names the weights file each one "
+                     "needs: STOW's own run ships per scene in stow.pretrained, the others come from `stow "
+                     "benchmark`)." if missing else ""), "",
                   f"![{scene} pick trial]({Path(os.path.relpath(picture, report.parent)).as_posix()})", "",
                   "Trial 0 of the last level: the requested object when placed and in the last snapshot, the last "
                   "depth image; then per method its mask with the mask centre (red x) and the flat-interior point "

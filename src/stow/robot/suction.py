@@ -2,12 +2,15 @@
 carry the object away, and see what came with it.
 
 The cup is a free body of 0.5 kg, gravity-compensated and welded to a mocap target that the pick
-moves (a mocap body cannot push back, so it would crush what it touches). Only its rim collides:
-eight 3 mm spheres on a 12 mm ring, whose contacts an `adhesion` actuator pulls on while suction is
-on. Under MuJoCo 4, a contact beyond a geom's margin but within its gap is reported but inactive
-(contact.exclude), so margin 0 and gap 4 mm let the seal check see a rim point up to 4 mm from a
-surface without that point holding anything off. The seal is a rule on top of the physics, as a
-vacuum gauge would be: adhesion alone lifts objects that a real, leaking cup would drop.
+moves (a mocap body cannot push back, so it would crush what it touches). Only its lip collides:
+eight 3 mm spheres on a 12 mm ring, each on a sprung slide along the cup's axis (LIP_TRAVEL either
+way), as a bellows lip gives, so the rim can close onto a curved surface; an `adhesion` actuator per
+lip point pulls on its contacts while suction is on. Lip points collide with objects, not with one
+another (contype 2, conaffinity 1), or the adhesion would be spent on their mutual contacts. Under
+MuJoCo 4 a contact beyond a geom's margin but within its gap is reported but inactive
+(contact.exclude), so margin 0 and gap 4 mm let adhesion reach, and the seal check see, a lip point
+up to 4 mm from a surface without that point holding anything off. The seal is a rule on top of the
+physics, as a vacuum gauge would be: adhesion alone lifts objects that a real, leaking cup would drop.
 """
 
 from __future__ import annotations
@@ -21,12 +24,13 @@ from stow.sim.physics import Physics, quat_from_matrix
 
 PARK = (0.0, 30.0, -20.0)  # where the cup waits out of view (objects park along x, the occluder at y = -30)
 RIM_POINTS = 8
-RIM_RADIUS = 0.012  # metres, ring of the rim spheres' centres
+RIM_RADIUS = 0.012  # metres, ring of the lip spheres' centres
 RIM_SPHERE = 0.003
-RIM_GAP = 0.004  # contacts are reported this far out, inactive
+RIM_GAP = 0.004  # contacts are reported (and pulled on) this far out, inactive
 RIM_FRICTION = 1.2
-MASS = 0.5  # kg, rim included
-ADHESION_GAIN = 30.0  # newtons at full suction, shared by the rim's contacts
+LIP_MASS, LIP_TRAVEL, LIP_STIFFNESS, LIP_DAMPING = 0.005, 0.004, 500.0, 2.0  # kg, m either way, N/m, N s/m
+MASS = 0.5  # kg, lip included
+ADHESION_GAIN = 30.0  # newtons at full suction, over the whole lip
 WELD_SOLREF = 0.004
 
 STANDOFF = 0.06  # the approach starts this far out along the normal
@@ -38,30 +42,32 @@ LIFTED = 0.09  # m: an object carried this far counts as lifted
 
 
 def add_cup(spec: mujoco.MjSpec) -> None:
-    """Add the cup, its mocap target, the weld and the suction actuator to a world spec. The cup's
-    +z axis points out of the rim, the way it approaches; the rim lies in its z = 0 plane."""
+    """Add the cup, its mocap target, the weld and the suction actuators to a world spec. The cup's
+    +z axis points out of the lip, the way it approaches; the lip at rest lies in its z = 0 plane."""
     spec.worldbody.add_body(name="cup_target", mocap=True, pos=PARK)
     cup = spec.worldbody.add_body(name="cup", pos=PARK, gravcomp=1)
     cup.add_freejoint(name="cup")
-    rim_mass = 0.01
     look = dict(contype=0, conaffinity=0, rgba=[0.25, 0.3, 0.35, 1])
     cup.add_geom(name="cup_bellows", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[RIM_RADIUS + RIM_SPHERE, 0.012, 0],
-                 pos=[0, 0, -0.014], mass=MASS - RIM_POINTS * rim_mass - 0.02, **look)
+                 pos=[0, 0, -0.014], mass=MASS - RIM_POINTS * LIP_MASS - 0.02, **look)
     cup.add_geom(name="cup_shaft", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.008, 0.1, 0], pos=[0, 0, -0.126],
                  mass=0.02, **look)
     for k in range(RIM_POINTS):
         angle = 2 * np.pi * k / RIM_POINTS
-        cup.add_geom(name=f"cup_rim{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[RIM_SPHERE, 0, 0],
-                     pos=[RIM_RADIUS * np.cos(angle), RIM_RADIUS * np.sin(angle), 0], mass=rim_mass,
-                     friction=[RIM_FRICTION, 0.02, 0.002], margin=0.0, gap=RIM_GAP, rgba=[0.1, 0.1, 0.1, 1])
+        lip = cup.add_body(name=f"cup_lip{k}", pos=[RIM_RADIUS * np.cos(angle), RIM_RADIUS * np.sin(angle), 0], gravcomp=1)
+        lip.add_joint(name=f"cup_lip{k}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1], range=[-LIP_TRAVEL, LIP_TRAVEL],
+                      limited=mujoco.mjtLimited.mjLIMITED_TRUE, stiffness=LIP_STIFFNESS, damping=LIP_DAMPING)
+        lip.add_geom(name=f"cup_rim{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[RIM_SPHERE, 0, 0], mass=LIP_MASS,
+                     friction=[RIM_FRICTION, 0.02, 0.002], margin=0.0, gap=RIM_GAP, contype=2, conaffinity=1,
+                     rgba=[0.1, 0.1, 0.1, 1])
+        suction = spec.add_actuator(name=f"suction{k}", target=f"cup_lip{k}", trntype=mujoco.mjtTrn.mjTRN_BODY)
+        suction.set_to_adhesion(gain=ADHESION_GAIN / RIM_POINTS)
+        suction.ctrlrange = [0, 1]
     # data: anchor, relative position, relative quaternion (identity: the cup sits at its target), torque
     # scale, and 0 for "relpose given". A spec's default data is not the XML's (it would offset the weld).
     spec.add_equality(name="cup_weld", type=mujoco.mjtEq.mjEQ_WELD, name1="cup", name2="cup_target",
                       objtype=mujoco.mjtObj.mjOBJ_BODY, solref=[WELD_SOLREF, 1], active=False,  # on for picks only
                       data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0])
-    suction = spec.add_actuator(name="suction", target="cup", trntype=mujoco.mjtTrn.mjTRN_BODY)
-    suction.set_to_adhesion(gain=ADHESION_GAIN)
-    suction.ctrlrange = [0, 1]
 
 
 @dataclass
@@ -104,7 +110,9 @@ class SuctionCup:
         self.dof = model.jnt_dofadr[model.body_jntadr[self.body]]
         self.rim_point = np.full(model.ngeom, -1)  # geom id -> its rim point, or -1
         self.rim_point[[model.geom(f"cup_rim{k}").id for k in range(RIM_POINTS)]] = np.arange(RIM_POINTS)
-        self.suction = model.actuator("suction").id
+        self.suction = np.array([model.actuator(f"suction{k}").id for k in range(RIM_POINTS)])
+        lips = [model.joint(f"cup_lip{k}").id for k in range(RIM_POINTS)]
+        self.lip_qpos, self.lip_dof = model.jnt_qposadr[lips], model.jnt_dofadr[lips]
         self.weld = model.equality("cup_weld").id
 
     def place(self, pos, quat) -> None:
@@ -112,6 +120,7 @@ class SuctionCup:
         data.mocap_pos[self.mocap], data.mocap_quat[self.mocap] = pos, quat
         data.qpos[self.qpos: self.qpos + 3], data.qpos[self.qpos + 3: self.qpos + 7] = pos, quat
         data.qvel[self.dof: self.dof + 6] = 0
+        data.qpos[self.lip_qpos], data.qvel[self.lip_dof] = 0, 0
         data.eq_active[self.weld] = 1
         mujoco.mj_forward(self.physics.model, data)
 
