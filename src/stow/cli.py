@@ -208,9 +208,9 @@ def cmd_track(args) -> int:
     shipped = args.weights is None
     if shipped:
         args.weights = _shipped_weights_for_track(args)
-    window = {} if args.window is None else {"window": args.window}  # default: the weights' tracker settings
-    tracker = load_tracker(args.weights, args.device, delta_score=args.score_threshold,
-                           delta_match=args.match_threshold, similarity=args.similarity, **window)
+    given = {"window": args.window, "delta_score": args.score_threshold, "delta_match": args.match_threshold,
+             "similarity": args.similarity}
+    tracker = load_tracker(args.weights, args.device, **{k: v for k, v in given.items() if v is not None})
     if shipped:
         from stow.pretrained import describe
 
@@ -338,10 +338,13 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--depth", help="matching depth PNGs (16-bit millimetres), for RGB-D weights")
     track.add_argument("--data", type=Path, help="track every video of this dataset folder instead")
     track.add_argument("--out", type=Path, required=True)
-    track.add_argument("--score-threshold", type=float, default=0.6, help="delta_score: keep tokens above it")
-    track.add_argument("--match-threshold", type=float, default=0.2, help="delta_match: false-alarm similarity")
-    track.add_argument("--similarity", choices=["max", "latest"], default="max",
-                       help="trajectory similarity: max over members (paper) or latest member (public code)")
+    track.add_argument("--score-threshold", type=float, help="delta_score: keep tokens above it "
+                                                             "(default: the weights' tracker settings, 0.6 if none)")
+    track.add_argument("--match-threshold", type=float, help="delta_match: false-alarm similarity "
+                                                             "(default: the weights' tracker settings, 0.2 if none)")
+    track.add_argument("--similarity", choices=["max", "latest"],
+                       help="trajectory similarity: max over members (paper) or latest member (public code); "
+                            "default: the weights' tracker settings, max if none")
     track.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (auto: cuda when present)")
     track.add_argument("--window", type=int, help="frames multi-frame attention spans: the sequence is decoded in "
                                                   "clips of this many (default: the weights' tracker settings)")

@@ -8,6 +8,7 @@ keys are the fields below; anything missing takes the default. `key=value` overr
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -97,6 +98,12 @@ class TrackerConfig:
     settings a network was trained for travel with it. A file without them gets these defaults."""
 
     window: int = 8  # multi-frame attention spans at most this many frames (docs/benchmarks.md: its video AP)
+    delta_score: float = 0.6  # keep object tokens whose existence score exceeds it (the paper's value)
+    delta_match: float = 0.2  # the similarity of a new trajectory: tokens matching no trajectory better start one
+    similarity: str = "max"  # a trajectory's similarity to a token: max over its members (paper) or its latest one
+
+
+SIMILARITIES = ("max", "latest")
 
 
 @dataclass
@@ -184,6 +191,12 @@ def tracker_config(values, where: str) -> TrackerConfig:
 def _check_tracker(tracker: TrackerConfig, where: str) -> None:
     if tracker.window < 1:
         raise ValueError(f"{where}: tracker.window must be at least 1 frame, not {tracker.window}")
+    for name in ("delta_score", "delta_match"):  # NaN compares false with everything: it would keep or drop every token
+        if not math.isfinite(getattr(tracker, name)):
+            raise ValueError(f"{where}: tracker.{name} must be a finite number, not {getattr(tracker, name)}")
+    if tracker.similarity not in SIMILARITIES:
+        raise ValueError(f"{where}: tracker.similarity must be 'max' (the paper) or 'latest' (the public code), "
+                         f"not {tracker.similarity!r}")
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Config:

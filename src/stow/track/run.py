@@ -9,7 +9,7 @@ from __future__ import annotations
 import glob
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import cv2
@@ -41,12 +41,13 @@ Report = Callable[[Path, list[TrackedSequence], list[dict], list[tuple[str, str]
 
 def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker | VideoQueryTracker:
     """A tracker for a weights file, at the input size the network was trained with and with its
-    tracker settings (an option given here wins): STOW's associator, or for Mask2Former-video and
-    VITA weights their video queries (which need no association, so the associator's options do not apply)."""
+    tracker settings (window, thresholds, similarity rule; an option given here wins): STOW's
+    associator, or for Mask2Former-video and VITA weights their video queries (which need no
+    association, so the associator's options do not apply)."""
     model = load_model(weights, device)
     if model.cfg.architecture != "stow":
         return VideoQueryTracker(model, input_size(weights))
-    return Tracker(model, input_size(weights), **{"window": tracker_settings(weights).window, **options})
+    return Tracker(model, input_size(weights), **{**asdict(tracker_settings(weights)), **options})
 
 
 def frame_paths(source: str) -> list[Path]:

@@ -152,13 +152,18 @@ class Tracker:
             final = self.model.decode(encode(self.model, frames), final_only=True)["layers"][-1]
             for t in range(first_new, stop):
                 associator.step(frame_tokens(final, t - start, images[t].shape[:2], self.delta_score, frame=t))
-        tracks = []
-        for trajectory in associator.trajectories:
-            masks = [None] * len(images)
-            for member in trajectory.members:
-                masks[member.frame] = member.payload
-            tracks.append(Track(id=trajectory.id, score=trajectory.score, masks=masks))
-        return tracks
+        return associated_tracks(associator, len(images))
+
+
+def associated_tracks(associator: Associator, length: int) -> list[Track]:
+    """The associator's trajectories as tracks of a `length`-frame sequence, their tokens' masks in place."""
+    tracks = []
+    for trajectory in associator.trajectories:
+        masks = [None] * length
+        for member in trajectory.members:
+            masks[member.frame] = member.payload
+        tracks.append(Track(id=trajectory.id, score=trajectory.score, masks=masks))
+    return tracks
 
 
 def check_window(window: int) -> None:

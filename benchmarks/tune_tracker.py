@@ -1,0 +1,105 @@
+"""Choose a STOW weights file's tracker thresholds on a validation set, and write them into the file.
+
+The paper's delta_score 0.6 and delta_match 0.2 were chosen for its network; a smaller network,
+trained for fewer steps, is less sure of its objects, and its best thresholds differ. This script
+decodes every validation video once, then associates the tokens under each (delta_score,
+delta_match) of a grid and scores the tracks with the video AP of `stow eval`. The validation set
+must not be the test set the figures are reported on: use another seed, e.g.
+
+    stow generate --scene tabletop --split test --sequences 20 --seed 200 --out VAL
+    python benchmarks/tune_tracker.py --weights W --data VAL --write W
+
+`--write` stores the best pair (by video AP50, then AP) in the file's tracker settings, which
+`stow track` uses unless told otherwise; the network's tensors are copied unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+from tqdm import tqdm
+
+from stow.data import ytvis
+from stow.eval.vis_ap import ap_figures, match_tracks
+from stow.fileio import atomic_write
+from stow.track.associator import Associator
+from stow.track.run import read_video, results_entries
+from stow.track.tracker import Track, associated_tracks, clips, encode, frame_tokens, sequence_input
+from stow.weights import input_size, load_model, read_metadata, tracker_settings
+
+
+@torch.no_grad()
+def decoded_frames(model, size, window: int, images, depths) -> list[tuple[dict, int]]:
+    """(final decoder layer of its clip, index in that clip) of every frame, decoded as Tracker does."""
+    frames = []
+    for start, stop, first_new in clips(len(images), window):
+        clip = sequence_input(model, images[start:stop], size, None if depths is None else depths[start:stop])
+        final = model.decode(encode(model, clip), final_only=True)["layers"][-1]
+        frames += [(final, t - start) for t in range(first_new, stop)]
+    return frames
+
+
+def associate(tokens_per_frame: list[list], delta_score: float, delta_match: float, similarity: str) -> list[Track]:
+    associator = Associator(delta_score, delta_match, similarity)
+    for tokens in tokens_per_frame:
+        associator.step(tokens)
+    return associated_tracks(associator, len(tokens_per_frame))
+
+
+def sweep(weights: Path, data: Path, scores: list[float], matches: list[float]) -> dict[tuple[float, float], dict]:
+    """Video AP figures for every (delta_score, delta_match) on the dataset."""
+    model, size, settings = load_model(weights), input_size(weights), tracker_settings(weights)
+    gt = ytvis.load(data / "annotations.json")
+    videos = []
+    for video in tqdm(gt["videos"], desc="decoding", unit="video"):
+        images, depths = read_video(data, video, model.cfg.in_channels)
+        videos.append((video["id"], [im.shape[:2] for im in images],
+                       decoded_frames(model, size, settings.window, images, depths)))
+    figures = {}
+    for delta_score in tqdm(scores, desc="delta_score"):
+        tokens = {vid: [frame_tokens(final, t, shape, delta_score, frame=k) for k, ((final, t), shape)
+                        in enumerate(zip(frames, shapes))] for vid, shapes, frames in videos}
+        for delta_match in matches:
+            results = [entry for vid, shapes, _ in videos for entry in results_entries(
+                associate(tokens[vid], delta_score, delta_match, settings.similarity), vid)]
+            figures[delta_score, delta_match] = ap_figures(match_tracks(gt, results))
+    return figures
+
+
+def write_settings(weights: Path, out: Path, delta_score: float, delta_match: float, chosen_on: str) -> None:
+    """A copy of `weights` whose tracker settings hold the chosen thresholds, and the name of the
+    dataset they were chosen on."""
+    metadata = read_metadata(weights)
+    settings = replace(tracker_settings(weights), delta_score=delta_score, delta_match=delta_match)
+    metadata.update(tracker=json.dumps(asdict(settings)), tracker_chosen_on=chosen_on)
+    tensors = load_file(str(weights))
+    atomic_write(out, lambda tmp: save_file(tensors, tmp, metadata=metadata))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", type=Path, required=True)
+    parser.add_argument("--data", type=Path, required=True, help="a validation dataset (not the test set)")
+    parser.add_argument("--scores", type=float, nargs="+", default=[0.3, 0.4, 0.5, 0.6, 0.7])
+    parser.add_argument("--matches", type=float, nargs="+", default=[0.1, 0.2, 0.3, 0.4, 0.5])
+    parser.add_argument("--write", type=Path, help="write the weights with the best thresholds here (may be --weights)")
+    args = parser.parse_args()
+    figures = sweep(args.weights, args.data, args.scores, args.matches)
+    print("delta_score delta_match  video AP50  video AP")
+    for (delta_score, delta_match), f in sorted(figures.items()):
+        print(f"{delta_score:11.2f} {delta_match:11.2f} {100 * f['AP50']:11.1f} {100 * f['AP']:9.1f}")
+    best = max(figures, key=lambda key: (figures[key]["AP50"], figures[key]["AP"]))
+    print(f"best: delta_score {best[0]}, delta_match {best[1]} (video AP50 {100 * figures[best]['AP50']:.1f}, "
+          f"AP {100 * figures[best]['AP']:.1f})")
+    if args.write:
+        write_settings(args.weights, args.write, *best, chosen_on=args.data.resolve().name)
+        print(f"wrote {args.write}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,56 @@
+"""The association thresholds and similarity rule travel in a weights file's tracker settings, and
+benchmarks/tune_tracker.py chooses them on a validation set and writes them there."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import tiny_network, tiny_weights
+from safetensors.torch import load_file
+
+from stow.track.run import load_tracker
+from stow.weights import save_weights
+
+SCRIPT = Path(__file__).parents[1] / "benchmarks" / "tune_tracker.py"
+
+
+def tune_tracker():
+    spec = importlib.util.spec_from_file_location("tune_tracker", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_thresholds_and_similarity_travel_in_the_weights(tmp_path):
+    model = tiny_network()
+    settings = {"window": 4, "delta_score": 0.35, "delta_match": 0.45, "similarity": "latest"}
+    path = save_weights(tmp_path / "w.safetensors", model, model.cfg,
+                        info={"input_size": "64x48", "tracker": json.dumps(settings)})
+    tracker = load_tracker(path)
+    assert (tracker.window, tracker.delta_score, tracker.delta_match, tracker.similarity) == (4, 0.35, 0.45, "latest")
+    assert load_tracker(path, delta_score=0.7).delta_score == 0.7  # an explicit option wins
+    assert load_tracker(path, delta_score=0.7).delta_match == 0.45  # and leaves the others as saved
+    old = load_tracker(tiny_weights(tmp_path / "old.safetensors"))  # a file from before the settings: the paper's
+    assert (old.delta_score, old.delta_match, old.similarity) == (0.6, 0.2, "max")
+    for text, error in (('{"delta_score": NaN}', "finite number"), ('{"similarity": "mean"}', "'max' \\(the paper\\)")):
+        save_weights(tmp_path / "bad.safetensors", model, model.cfg, info={"tracker": text})
+        with pytest.raises(ValueError, match=error):
+            load_tracker(tmp_path / "bad.safetensors")
+
+
+def test_tune_tracker_scores_every_pair_and_writes_the_chosen_one(tmp_path, tabletop_dir):
+    script = tune_tracker()
+    weights = tiny_weights(tmp_path / "w.safetensors")
+    figures = script.sweep(weights, tabletop_dir, scores=[0.0, 0.5], matches=[0.2, 0.9])
+    assert set(figures) == {(0.0, 0.2), (0.0, 0.9), (0.5, 0.2), (0.5, 0.9)}
+    assert all(0 <= f["AP50"] <= 1 for f in figures.values())
+    out = tmp_path / "tuned.safetensors"
+    script.write_settings(weights, out, 0.5, 0.9, chosen_on="val-set")
+    tracker = load_tracker(out)
+    assert (tracker.delta_score, tracker.delta_match) == (0.5, 0.9)
+    before, after = load_file(str(weights)), load_file(str(out))
+    assert before.keys() == after.keys() and all(torch.equal(before[k], after[k]) for k in before)
