@@ -314,7 +314,8 @@ CASES = {
     "track report videos negative": (lambda w, d: ["track", "--weights", str(w["weights"]), "--data", str(w["data"]),
                                                    "--out", str(d / "out"), "--report-videos", "-1", "--quiet"],
                                      "--report-videos -1: give 0 or more"),
-    "track report frames zero": (lambda w, d: _track(w, d, "--report-frames", "0"), "--report-frames 0: give 1 or more"),
+    "track report frames zero": (lambda w, d: _track(w, d, "--report-frames", "0"),
+                                 "--report-frames 0: give 1 or more"),
     # stow data import labelme (tests/test_labelme.py has the rest)
     "labelme not json": (lambda w, d: _labelme(w, d, text="{"), "00.json is not valid JSON"),
     "labelme not a labelme file": (lambda w, d: _labelme(w, d, text="[]"), "is not a labelme file"),

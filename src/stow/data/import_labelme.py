@@ -1,11 +1,12 @@
 """`stow data import labelme`: a folder of frames labelled in labelme becomes a YouTube-VIS dataset.
 
 The folder holds one labelme file per frame (a sequence, in name order: numbers by value, img2
-before img10), or one sub-folder per sequence. An object's identity is its (label, group_id) pair: shapes sharing both are one object in
-a frame (its parts), and the same pair in another frame of the sequence is the same object, so both
-"mug-1, mug-2" labels and "item" with group ids work. Shapes are painted in file order, later ones
-over earlier ones, as labelme draws them, so each pixel belongs to one object. Frames are read,
-copied and their masks RLE-encoded one at a time, so memory holds one frame's pixels, not a sequence's.
+before img10), or one sub-folder per sequence. An object's identity is its (label, group_id) pair:
+shapes sharing both are one object in a frame (its parts), and the same pair in another frame of the
+sequence is the same object, so both "mug-1, mug-2" labels and "item" with group ids work. Shapes
+are painted in file order, later ones over earlier ones, as labelme draws them, so each pixel
+belongs to one object. Frames are read, copied and their masks RLE-encoded one at a time, so memory
+holds one frame's pixels, not a sequence's.
 """
 
 from __future__ import annotations
