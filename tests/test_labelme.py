@@ -18,7 +18,7 @@ from stow.data import ytvis
 from stow.data.check import check_dataset
 from stow.data.images import frame_stems
 from stow.data.import_labelme import import_labelme
-from stow.data.labelme import frame_shapes, label_file_json, write_label_file
+from stow.data.labelme import frame_shapes, label_file_json, with_holes, write_label_file
 
 
 def write_as_labelme(path, image_name, height, width, shapes, image_data=None):
@@ -367,3 +367,19 @@ def test_import_reads_mask_and_oriented_rectangle_shapes_as_labelme_writes_them(
     assert np.array_equal(masks["cup"], cup)
     ys, xs = np.mgrid[: cup.shape[0], : cup.shape[1]]
     assert np.array_equal(masks["diamond"], abs(xs - 40) + abs(ys - 20) <= 10)  # corners on pixel centres, edges in
+
+
+def test_a_hole_s_slit_is_found_in_memory_linear_in_the_points():
+    """The nearest outline point of a hole comes from a k-d tree, not from every pair of points (which
+    for ragged outlines of thousands of points each took hundreds of MB)."""
+    angles = np.linspace(0, 2 * np.pi, 4000, endpoint=False)
+    outline = np.stack([500 + 400 * np.cos(angles), 500 + 400 * np.sin(angles)], 1).round().astype(np.int32)
+    hole = np.stack([500 + 200 * np.cos(-angles), 480 + 200 * np.sin(-angles)], 1).round().astype(np.int32)
+    tracemalloc.start()
+    try:
+        points = with_holes(outline, [hole])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(points) == len(outline) + len(hole) + 2  # the hole walked round, and both slit ends repeated
+    assert peak < 50 * points.nbytes  # all pairs (4000 x 4000 x 2 float64 distances) took thousands of times that
