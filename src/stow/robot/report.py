@@ -21,9 +21,11 @@ def _percent(value: float) -> str:
     return f"{100 * value:.1f}"
 
 
-def pick_section(summaries: dict[str, dict], report: Path) -> list[str]:
+def pick_section(summaries: dict[str, dict], report: Path, results_dir: Path) -> list[str]:
     lines = [BEGIN, "## Simulated pick-by-order (the paper's robot experiment)", "",
-             "Written by `stow pick` from its files in the folder below; rerun the commands to remake it. A trial "
+             f"Written by `stow pick` from its files in `{Path(results_dir).as_posix()}/`; rerun the commands below "
+             "to remake it. How trials, grasp points and the cup are built is in "
+             "[method.md](method.md#picking-srcstowrobot). A trial "
              "stows unseen test objects one at a time with the generator's physics, photographs the scene (RGB-D, "
              "realistic look) after each placement, and asks for the object placed k-th (k drawn uniformly). The "
              "method names that object's mask in the last snapshot, or says it is not in view; a grasp point is "
@@ -71,7 +73,7 @@ def write_pick_report(results_dir: Path, report: Path) -> Path:
     if not summaries:
         raise FileNotFoundError(f"no stow pick results in {results_dir}; run stow pick --out {results_dir} first")
     report = Path(report)
-    section = "\n".join(pick_section(summaries, report))
+    section = "\n".join(pick_section(summaries, report, results_dir))
     old = report.read_text() if report.is_file() else ""
     pattern = re.compile(re.escape(BEGIN) + ".*?" + re.escape(END), re.S)
     text = pattern.sub(lambda _: section, old) if pattern.search(old) else old.rstrip("\n") + ("\n\n" if old else "") + section

@@ -43,7 +43,7 @@ def trial_strip(trial: Trial, rows: list[StripRow]) -> np.ndarray:
     target_now = trial.truth == trial.target
     tiles = [
         caption(overlay(trial.images[placed_at], {TARGET: target_then}, {TARGET: str(trial.k)}),
-                f"{trial.scene}, {trial.level}: placement {trial.k} of {len(trial.placements)}, snapshot {placed_at}"),
+                f"{trial.level}: placement {trial.k} of {len(trial.placements)}, snapshot {placed_at}"),
         caption(overlay(trial.images[last], {TARGET: target_now} if trial.target_visible else {}, {TARGET: str(trial.k)}),
                 f"last snapshot ({last}): " + ("in view" if trial.target_visible else "not in view")),
         caption(depth_picture(trial.depths[last]), "last depth image"),
