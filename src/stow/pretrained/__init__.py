@@ -11,7 +11,7 @@ from pathlib import Path
 FOLDER = Path(__file__).parent
 
 FILES = {  # (scene, depth) -> file name in FOLDER
-    ("tabletop", False): "tabletop-cpu.safetensors",
+    ("tabletop", False): "tabletop-rgb.safetensors",
     ("tabletop", True): "tabletop-rgbd.safetensors",
     ("shelf", False): "shelf-rgb.safetensors",
     ("shelf", True): "shelf-rgbd.safetensors",
@@ -20,7 +20,7 @@ FILES = {  # (scene, depth) -> file name in FOLDER
 # The lowest video AP50 each shipped file may score in tests/test_pretrained.py (two fresh
 # 6-frame sequences of its scene), set well under its measured figure; a new file needs a line.
 MIN_VIDEO_AP50 = {
-    "tabletop-cpu.safetensors": 0.05,  # measured 0.2 on 15-frame sequences, 0.55-0.87 on 6-frame ones
+    "tabletop-rgb.safetensors": 0.05,  # measured 0.17 on the 50 realistic 15-frame test sequences
 }
 
 
