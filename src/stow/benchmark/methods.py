@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from stow.names import chosen
+
 # no multi-frame attention and no tracking terms: MinVIS's image model; in VITA, its frame decoder's objective
 FRAME_LOSSES_ONLY = ("model.multi_frame=false", "loss.contrastive_weight=0", "loss.softmax_weight=0")
 
@@ -57,8 +59,4 @@ def parse_methods(text: str | None) -> list[Method]:
     """A comma-separated list of method names (None = all), in the order given."""
     if text is None:
         return list(METHODS.values())
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in names if n not in METHODS]
-    if unknown or not names:
-        raise ValueError(f"unknown method {', '.join(unknown) or '(none given)'}; choose from {', '.join(METHODS)}")
-    return [METHODS[n] for n in names]
+    return chosen(text, METHODS, "method")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from stow.names import chosen
 from stow.sim.protocols import EventRates
 
 NO_EVENTS = EventRates(move=0.0, flip=0.0, insert=1.0, remove=0.0, occlude=0.0)
@@ -34,8 +35,4 @@ def parse_levels(text: str | None) -> list[Level]:
     """A comma-separated list of level names (None or 'all' = every level), in the order given."""
     if text is None or text == "all":
         return list(LEVELS.values())
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in names if n not in LEVELS]
-    if unknown or not names:
-        raise ValueError(f"unknown --level {', '.join(unknown) or '(none given)'}; choose from {', '.join(LEVELS)} or all")
-    return [LEVELS[n] for n in names]
+    return chosen(text, LEVELS, "--level", also=" or all")
