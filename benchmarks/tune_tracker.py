@@ -20,7 +20,6 @@ import json
 from dataclasses import asdict, replace
 from pathlib import Path
 
-import torch
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
@@ -28,20 +27,9 @@ from stow.data import ytvis
 from stow.eval.vis_ap import ap_figures, match_tracks
 from stow.fileio import atomic_write
 from stow.track.associator import Associator
-from stow.track.run import read_video, results_entries
-from stow.track.tracker import Track, associated_tracks, clips, encode, frame_tokens, sequence_input
-from stow.weights import input_size, load_model, read_metadata, tracker_settings
-
-
-@torch.no_grad()
-def decoded_frames(model, size, window: int, images, depths) -> list[tuple[dict, int]]:
-    """(final decoder layer of its clip, index in that clip) of every frame, decoded as Tracker does."""
-    frames = []
-    for start, stop, first_new in clips(len(images), window):
-        clip = sequence_input(model, images[start:stop], size, None if depths is None else depths[start:stop])
-        final = model.decode(encode(model, clip), final_only=True)["layers"][-1]
-        frames += [(final, t - start) for t in range(first_new, stop)]
-    return frames
+from stow.track.run import load_tracker, read_video, results_entries
+from stow.track.tracker import Track, associated_tracks, frame_tokens
+from stow.weights import read_metadata, tracker_settings
 
 
 def associate(tokens_per_frame: list[list], delta_score: float, delta_match: float, similarity: str) -> list[Track]:
@@ -53,20 +41,19 @@ def associate(tokens_per_frame: list[list], delta_score: float, delta_match: flo
 
 def sweep(weights: Path, data: Path, scores: list[float], matches: list[float]) -> dict[tuple[float, float], dict]:
     """Video AP figures for every (delta_score, delta_match) on the dataset."""
-    model, size, settings = load_model(weights), input_size(weights), tracker_settings(weights)
+    tracker = load_tracker(weights)  # with the file's own window and similarity rule
     gt = ytvis.load(data / "annotations.json")
     videos = []
     for video in tqdm(gt["videos"], desc="decoding", unit="video"):
-        images, depths = read_video(data, video, model.cfg.in_channels)
-        videos.append((video["id"], [im.shape[:2] for im in images],
-                       decoded_frames(model, size, settings.window, images, depths)))
+        images, depths = read_video(data, video, tracker.model.cfg.in_channels)
+        videos.append((video["id"], [im.shape[:2] for im in images], list(tracker.decoded_frames(images, depths))))
     figures = {}
     for delta_score in tqdm(scores, desc="delta_score"):
         tokens = {vid: [frame_tokens(final, t, shape, delta_score, frame=k) for k, ((final, t), shape)
                         in enumerate(zip(frames, shapes))] for vid, shapes, frames in videos}
         for delta_match in matches:
             results = [entry for vid, shapes, _ in videos for entry in results_entries(
-                associate(tokens[vid], delta_score, delta_match, settings.similarity), vid)]
+                associate(tokens[vid], delta_score, delta_match, tracker.similarity), vid)]
             figures[delta_score, delta_match] = ap_figures(match_tracks(gt, results))
     return figures
 

@@ -146,13 +146,18 @@ class Tracker:
         if not images:
             raise ValueError("track() needs at least one frame")
         associator = Associator(self.delta_score, self.delta_match, self.similarity)
+        for t, (final, index) in enumerate(self.decoded_frames(images, depths)):
+            associator.step(frame_tokens(final, index, images[t].shape[:2], self.delta_score, frame=t))
+        return associated_tracks(associator, len(images))
+
+    @torch.no_grad()
+    def decoded_frames(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None):
+        """(final decoder layer of its clip, index in that clip) of every frame, in order."""
         for start, stop, first_new in clips(len(images), self.window):
             frames = sequence_input(self.model, images[start:stop], self.input_size,
                                     None if depths is None else depths[start:stop])
             final = self.model.decode(encode(self.model, frames), final_only=True)["layers"][-1]
-            for t in range(first_new, stop):
-                associator.step(frame_tokens(final, t - start, images[t].shape[:2], self.delta_score, frame=t))
-        return associated_tracks(associator, len(images))
+            yield from ((final, t - start) for t in range(first_new, stop))
 
 
 def associated_tracks(associator: Associator, length: int) -> list[Track]:
