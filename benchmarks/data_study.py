@@ -89,7 +89,8 @@ def score(weights: Path, test: Path) -> dict:
     rerun does not track again)."""
     from stow.data import ytvis
     from stow.eval.evaluate import evaluate
-    from stow.track.run import load_tracker, track_dataset
+    from stow.methods import load_tracker
+    from stow.track.run import track_dataset
 
     stored = weights.with_suffix(".scores.json")
     if stored.is_file() and stored.stat().st_mtime >= weights.stat().st_mtime:
@@ -141,7 +142,8 @@ def arm_weights(arm: Arm, args: argparse.Namespace) -> Path | None:
     import yaml
 
     from stow.config import load_config
-    from stow.train.loop import checkpoint_iteration, train
+    from stow.methods import train
+    from stow.train.loop import checkpoint_iteration
 
     if arm.shipped_run:
         weights = kept_weights(args, arm.shipped_run).get(STUDY_ITERATIONS)

@@ -16,7 +16,8 @@ from pathlib import Path
 
 from stow.data import ytvis
 from stow.eval.evaluate import evaluate, format_table
-from stow.track.run import load_tracker, read_video, results_entries
+from stow.methods import load_tracker
+from stow.track.run import read_video, results_entries
 from stow.viz import save_png, tracks_sheet
 
 

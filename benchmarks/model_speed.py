@@ -20,9 +20,9 @@ import torch
 
 from stow.config import load_config
 from stow.data.dataset import SequenceDataset, collate
-from stow.model import build_model
 from stow.sim.generate import GenerateConfig, generate
-from stow.train.loop import TrainingStep, build_criterion
+from stow.methods import architecture, build_network
+from stow.train.loop import TrainingStep
 
 
 def timed(fn, repeats: int) -> list[float]:
@@ -60,8 +60,8 @@ def main() -> None:
             all_frames = collate([SequenceDataset(data, 15, (width, height))[0]])["frames"].to(device)
             for path, name, overrides in runs:
                 cfg = load_config(path, ["model.pretrained=false", *overrides])
-                model = build_model(cfg.model).to(device)
-                step = TrainingStep(model, build_criterion(cfg)).to(device)
+                model = build_network(cfg.model).to(device)
+                step = TrainingStep(model, architecture(cfg.model).criterion(cfg.loss)).to(device)
                 optimizer = torch.optim.AdamW(step.parameters(), lr=1e-5)
                 train_set = SequenceDataset(data, cfg.train.frames, (width, height), augment=True)
                 batch = collate([train_set[0]])

@@ -85,9 +85,21 @@ def timed_stages(tracker) -> dict[str, float]:
     return seconds
 
 
-def worker_stages(args) -> dict:
-    from stow.track.run import load_tracker
+def load_tracker(weights: Path):
+    """The weights' tracker, in the tree under test: stow.methods has it since the method registry."""
+    try:
+        from stow.methods import load_tracker as load
+    except ImportError:
+        from stow.track.run import load_tracker as load
+    return load(weights)
 
+
+def tracker_window(tracker) -> int:
+    settings = getattr(tracker, "settings", tracker)  # trees from before TrackerConfig kept the window on the tracker
+    return settings.window
+
+
+def worker_stages(args) -> dict:
     images = sequence(Path(args.data))
     tracker = load_tracker(args.weights)
     seconds = timed_stages(tracker)
@@ -108,8 +120,6 @@ def worker_memory(args) -> dict:
 
     import cv2
 
-    from stow.track.run import load_tracker
-
     count, width, height = (int(v) for v in args.run.split("x"))
     frames = [cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA) for image in sequence(Path(args.data))]
     images = [frames[t % len(frames)] for t in range(count)]
@@ -121,13 +131,15 @@ def worker_memory(args) -> dict:
 
 
 def worker_online(args) -> dict:
-    from stow.track.run import load_tracker
     from stow.track.tracker import TrackingSession
 
     frames = sequence(Path(args.data))
     tracker = load_tracker(args.weights)
-    options = {"window": tracker.window} if hasattr(tracker, "window") else {}  # trees from before the window
-    session = TrackingSession(tracker.model, tracker.input_size, **options)
+    if hasattr(tracker, "settings"):
+        session = TrackingSession(tracker.model, tracker.input_size, tracker.settings)
+    else:  # trees from before TrackerConfig, and before the window
+        options = {"window": tracker.window} if hasattr(tracker, "window") else {}
+        session = TrackingSession(tracker.model, tracker.input_size, **options)
     seconds = []
     for t in range(args.steps):
         start = time.perf_counter()
@@ -141,8 +153,10 @@ def worker_onnx(args) -> dict:
     import onnxruntime
     import torch
 
-    from stow.model.onnx_export import OUTPUTS, export_onnx
-    from stow.track.run import load_tracker
+    try:
+        from stow.onnx_export import OUTPUTS, export_onnx
+    except ImportError:  # trees from before the method registry
+        from stow.model.onnx_export import OUTPUTS, export_onnx
     from stow.track.tracker import clips, encode, prepare
 
     images = sequence(Path(args.data))
@@ -152,7 +166,7 @@ def worker_onnx(args) -> dict:
     options.intra_op_num_threads = torch.get_num_threads()
     runtime = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     frames = prepare(images, tracker.input_size)
-    layout = clips(len(images), tracker.window)
+    layout = clips(len(images), tracker_window(tracker))
 
     def pytorch():
         with torch.no_grad():

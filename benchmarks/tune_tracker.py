@@ -27,7 +27,8 @@ from stow.data import ytvis
 from stow.eval.vis_ap import ap_figures, match_tracks
 from stow.fileio import atomic_write
 from stow.track.associator import Associator
-from stow.track.run import load_tracker, read_video, results_entries
+from stow.methods import load_tracker
+from stow.track.run import read_video, results_entries
 from stow.track.tracker import Track, associated_tracks, frame_tokens
 from stow.weights import read_metadata, tracker_settings
 
@@ -53,7 +54,7 @@ def sweep(weights: Path, data: Path, scores: list[float], matches: list[float]) 
                         in enumerate(zip(frames, shapes))] for vid, shapes, frames in videos}
         for delta_match in matches:
             results = [entry for vid, shapes, _ in videos for entry in results_entries(
-                associate(tokens[vid], delta_score, delta_match, tracker.similarity), vid)]
+                associate(tokens[vid], delta_score, delta_match, tracker.settings.similarity), vid)]
             figures[delta_score, delta_match] = ap_figures(match_tracks(gt, results))
     return figures
 

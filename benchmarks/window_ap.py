@@ -17,7 +17,8 @@ from pathlib import Path
 
 from stow.data import ytvis
 from stow.eval.evaluate import evaluate
-from stow.track.run import load_tracker, read_video, results_entries
+from stow.methods import load_tracker
+from stow.track.run import read_video, results_entries
 from stow.track.tracker import Track, TrackingSession
 
 HERE = Path(__file__).resolve().parents[1]
@@ -55,7 +56,7 @@ def main() -> None:
                 if mode == "offline":
                     tracks = tracker.track(images, depths)
                 else:
-                    tracks = online_tracks(TrackingSession(tracker.model, tracker.input_size, window=window), images)
+                    tracks = online_tracks(TrackingSession(tracker.model, tracker.input_size, tracker.settings), images)
                 results += results_entries(tracks, video["id"])
             path = args.out / f"{mode}-{window}" / "results.json"
             path.parent.mkdir(parents=True, exist_ok=True)

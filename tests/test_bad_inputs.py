@@ -201,7 +201,7 @@ def _train(w, d, *overrides) -> list[str]:
 def _damaged_checkpoint(w, d, suffix: str) -> list[str]:
     """A real one-iteration run whose checkpoint file `suffix` is cut short, then resumed."""
     from stow.config import load_config
-    from stow.train.loop import train
+    from stow.methods import train
 
     tiny = [*TINY_NETWORK, "loss.num_points=64", "train.size=[48,36]", "train.frames=2", "train.iterations=1",
             f"train.data={w['data']}", f"train.out={d / 'run'}"]
@@ -300,7 +300,7 @@ CASES = {
     "track out holds other files": (lambda w, d: _track(w, d)[:-3] + ["--out", str(Path(_a_file(d)).parent), "--quiet"],
                                     "which stow track did not write"),
     "track device nonsense": (lambda w, d: _track(w, d, "--device", "gpu"), "--device gpu is not a device"),
-    "track threshold nan": (lambda w, d: _track(w, d, "--score-threshold", "nan"),
+    "track threshold nan": (lambda w, d: _track(w, d, "--delta-score", "nan"),
                             "score threshold (delta_score) must be a finite number"),
     "track depth count": (lambda w, d: _track(w, d, "--depth", str(w["depth"] / "0[0-2].png"), weights="rgbd"),
                           "6 frames but 3 depth images"),

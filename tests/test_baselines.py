@@ -11,7 +11,7 @@ from conftest import TINY_NETWORK
 
 from stow.baselines.minvis import MinVIS, match_queries, track_scores
 from stow.baselines.sift import SiftTracker, assign, count_matches, descriptors, link
-from stow.config import load_config
+from stow.config import TrackerConfig, load_config
 from stow.model.stow import STOW
 from stow.track.run import results_entries
 
@@ -138,8 +138,9 @@ def test_minvis_refuses_weights_with_multi_frame_attention():
         MinVIS(tiny_model(multi_frame=True), (64, 48))
 
 
-@pytest.mark.parametrize("make", [lambda m: MinVIS(m, (64, 48), delta_score=0.0),
-                                  lambda m: SiftTracker(m, (64, 48), delta_score=0.0)], ids=["minvis", "sift"])
+@pytest.mark.parametrize("make", [lambda m: MinVIS(m, (64, 48), TrackerConfig(delta_score=0.0)),
+                                  lambda m: SiftTracker(m, (64, 48), TrackerConfig(delta_score=0.0))],
+                         ids=["minvis", "sift"])
 def test_baseline_tracks_end_to_end_on_a_tiny_network(make):
     images = [textured(48, 64, seed=s) for s in (5, 6, 7)]
     tracks = make(tiny_model()).track(images)

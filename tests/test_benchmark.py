@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stow.benchmark.methods import METHODS, parse_methods
+from stow.methods import METHODS, parse_methods
 from stow.benchmark.run import budget_overrides
 from stow.cli import main
 from stow.config import load_config

@@ -12,7 +12,7 @@ from stow.data.images import read_rgb
 from stow.model.msdeform_attn import ms_deform_attn_gather, ms_deform_attn_sample
 from stow.pretrained import shipped_weights
 from stow.track.associator import Associator, Token
-from stow.track.run import load_tracker
+from stow.methods import load_tracker
 from stow.track.tracker import prepare
 
 
@@ -55,9 +55,9 @@ def test_shipped_weights_track_as_the_plain_computation_does(tabletop_dir):
     with torch.enable_grad():  # the training forward: grid_sample, every layer's full-size masks
         final = tracker.model(prepare(images, tracker.input_size)[None])["layers"][-1]
     final = {k: v.detach() for k, v in final.items()}
-    associator = Associator(tracker.delta_score, tracker.delta_match, tracker.similarity)
+    associator = Associator(tracker.settings.delta_score, tracker.settings.delta_match, tracker.settings.similarity)
     for t, image in enumerate(images):
-        associator.step(plain_tokens(final, t, image.shape[:2], tracker.delta_score))
+        associator.step(plain_tokens(final, t, image.shape[:2], tracker.settings.delta_score))
     expected = {(trajectory.id, m.frame): m.payload for trajectory in associator.trajectories for m in trajectory.members}
     got = {(track.id, t): mask for track in tracker.track(images) for t, mask in enumerate(track.masks)
            if mask is not None}

@@ -164,7 +164,7 @@ def test_tracked_masks_come_back_through_labelme(tabletop_dir, tmp_path):
     height, width = frames_of(tabletop_dir, tmp_path / "frames", 6)
     out = tmp_path / "tracked"
     assert main(["track", "--weights", str(weights), "--input", str(tmp_path / "frames"), "--out", str(out),
-                 "--labelme", "--score-threshold", "0", "--quiet"]) == 0
+                 "--labelme", "--delta-score", "0", "--quiet"]) == 0
     written = json.loads((out / "labelme/000.json").read_text(encoding="utf-8"))
     assert list(written) == ["version", "flags", "shapes", "imagePath", "imageData", "imageHeight", "imageWidth"]
     assert list(written["shapes"][0]) == ["label", "points", "group_id", "description", "shape_type", "flags", "mask"]
@@ -245,7 +245,7 @@ def test_tracking_a_dataset_writes_a_labelme_folder_per_video(tabletop_dir, tmp_
     weights = tiny_weights(tmp_path / "w.safetensors")
     out = tmp_path / "tracked"
     assert main(["track", "--weights", str(weights), "--data", str(tabletop_dir), "--out", str(out), "--labelme",
-                 "--score-threshold", "0", "--quiet"]) == 0
+                 "--delta-score", "0", "--quiet"]) == 0
     assert main(["data", "import", "labelme", str(out / "labelme"), "--out", str(tmp_path / "dataset")]) == 0
     results = ytvis.load(out / "results.json")
     summary = check_dataset(tmp_path / "dataset", progress=False)
@@ -260,7 +260,7 @@ def test_a_rerun_keeps_corrections_made_in_labelme(tabletop_dir, tmp_path, capsy
     frames_of(tabletop_dir, tmp_path / "frames", 3)
     out = tmp_path / "tracked"
     track = ["track", "--weights", str(weights), "--input", str(tmp_path / "frames"), "--out", str(out), "--labelme",
-             "--score-threshold", "0", "--quiet"]
+             "--delta-score", "0", "--quiet"]
     assert main(track) == 0
     assert main(track) == 0  # nothing changed: replaced
     corrected = out / "labelme/001.json"
@@ -290,7 +290,7 @@ def test_a_dataset_s_labelme_folder_is_replaced_whole_under_safe_names(tabletop_
     weights = tiny_weights(tmp_path / "w.safetensors")
     out = tmp_path / "deep/tracked"
     track = ["track", "--weights", str(weights), "--data", str(data), "--out", str(out), "--labelme",
-             "--score-threshold", "0", "--quiet"]
+             "--delta-score", "0", "--quiet"]
     assert main(track) == 0
     assert sorted(p.name for p in (out / "labelme").iterdir() if p.is_dir()) == ["_escape", "_escape-2"]
     assert not (tmp_path / "deep/escape").exists() and not (tmp_path / "escape").exists()

@@ -11,17 +11,17 @@ import torch
 from stow.cli import main
 from stow.data import ytvis
 from stow.data.images import read_rgb
-from stow.model.onnx_export import OUTPUTS
+from stow.onnx_export import OUTPUTS
 from stow.pretrained import shipped_weights
 from stow.track.associator import Associator
-from stow.track.run import load_tracker
+from stow.methods import load_network, load_tracker
 from stow.track.tracker import clips, frame_tokens, prepare
-from stow.weights import input_size, load_model, save_weights
+from stow.weights import input_size, save_weights
 
 
 def test_onnx_runtime_gives_the_masks_and_ids_of_pytorch(tmp_path, tabletop_dir):
     shipped = shipped_weights("tabletop")  # with a window of 3 frames, so that 5 frames make two clips
-    model = load_model(shipped)
+    model = load_network(shipped)
     weights = save_weights(tmp_path / "w.safetensors", model, model.cfg, info={
         "input_size": "x".join(map(str, input_size(shipped))), "tracker": json.dumps({"window": 3})})
     model_file = tmp_path / "model.onnx"
@@ -33,14 +33,14 @@ def test_onnx_runtime_gives_the_masks_and_ids_of_pytorch(tmp_path, tabletop_dir)
     video = ytvis.load(tabletop_dir / "annotations.json")["videos"][0]
     images = [read_rgb(tabletop_dir / name) for name in video["file_names"][:5]]
     tracker = load_tracker(weights)
-    assert (size, window) == (tracker.input_size, tracker.window) and len(images) > window
+    assert (size, window) == (tracker.input_size, tracker.settings.window) and len(images) > window
 
     frames, associator = prepare(images, size).numpy(), Associator()
     for start, stop, first_new in clips(len(images), window):
         layer = {name: torch.from_numpy(v)[None] for name, v in
                  zip(OUTPUTS, runtime.run(list(OUTPUTS), {"frames": frames[start:stop]}))}
         for t in range(first_new, stop):
-            associator.step(frame_tokens(layer, t - start, images[t].shape[:2], tracker.delta_score, frame=t))
+            associator.step(frame_tokens(layer, t - start, images[t].shape[:2], tracker.settings.delta_score, frame=t))
     from_onnx = {(trajectory.id, m.frame): m.payload for trajectory in associator.trajectories
                  for m in trajectory.members}
     from_torch = {(track.id, t): mask for track in tracker.track(images) for t, mask in enumerate(track.masks)

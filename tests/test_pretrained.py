@@ -15,7 +15,8 @@ from stow.data import ytvis
 from stow.eval.vis_ap import video_ap
 from stow.pretrained import FILES, MIN_VIDEO_AP50, shipped, shipped_weights, weights_for_data
 from stow.sim.generate import GenerateConfig, generate
-from stow.track.run import load_tracker, read_video, results_entries
+from stow.methods import load_tracker
+from stow.track.run import read_video, results_entries
 
 
 @pytest.fixture
@@ -77,7 +78,7 @@ def test_track_cli_picks_shipped_weights_by_scene_and_depth(installation, tablet
 def test_weights_argument_overrides_the_registry(installation, tabletop_dir, tmp_path, capsys):
     own = tiny_weights(tmp_path / "own.safetensors")  # nothing shipped at all
     assert main(["track", "--weights", str(own), "--data", str(tabletop_dir), "--out", str(tmp_path / "out"),
-                 "--quiet", "--score-threshold", "0"]) == 0
+                 "--quiet", "--delta-score", "0"]) == 0
     assert "shipped" not in capsys.readouterr().out
     assert ytvis.load(tmp_path / "out/results.json")
 

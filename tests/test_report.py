@@ -67,7 +67,7 @@ def test_report_shows_every_frame_track_and_score(browser, tabletop_dir, tmp_pat
                               "annotations": [a for a in data["annotations"] if a["video_id"] == video["id"]]}))
     out = tmp_path / "tracked"
     assert main(["track", "--weights", str(tiny_weights(tmp_path / "w.safetensors")), "--input", str(frames),
-                 "--out", str(out), "--gt", str(gt), "--score-threshold", "0", "--quiet"]) == 0
+                 "--out", str(out), "--gt", str(gt), "--delta-score", "0", "--quiet"]) == 0
     results = json.loads((out / "results.json").read_text())
     seen = sum(m is not None for r in results for m in r["segmentations"])
 
@@ -98,7 +98,7 @@ def test_a_dataset_report_pictures_the_first_videos_and_scores_them_all(browser,
     out = tmp_path / "tracked"
     assert main(["track", "--weights", str(tiny_weights(tmp_path / "w.safetensors")), "--data", str(tabletop_dir),
                  "--out", str(out), "--gt", str(tabletop_dir / "annotations.json"), "--report-videos", "1",
-                 "--score-threshold", "0", "--quiet"]) == 0
+                 "--delta-score", "0", "--quiet"]) == 0
     images = open_page(browser, out / "report.html")
     assert all(i["complete"] and i["width"] > 0 for i in images)
     assert sum(i["cls"] == "animation" for i in images) == 1
@@ -118,7 +118,7 @@ def test_a_long_sequence_pictures_its_first_report_frames(browser, tabletop_dir,
         shutil.copy(tabletop_dir / name, frames / f"{t:02d}.png")
     out = tmp_path / "tracked"
     assert main(["track", "--weights", str(tiny_weights(tmp_path / "w.safetensors")), "--input", str(frames),
-                 "--out", str(out), "--report-frames", "2", "--score-threshold", "0", "--quiet"]) == 0
+                 "--out", str(out), "--report-frames", "2", "--delta-score", "0", "--quiet"]) == 0
     results = json.loads((out / "results.json").read_text())
     images = open_page(browser, out / "report.html")
     assert all(i["complete"] and i["width"] > 0 for i in images)

@@ -44,7 +44,7 @@ def test_rerun_leaves_no_stale_masks(tmp_path, tabletop_dir):
     for count in (6, 3):
         frames = _frames(tabletop_dir, tmp_path / f"frames{count}", count)
         assert main(["track", "--weights", str(weights), "--input", str(frames), "--out", str(out), "--quiet",
-                     "--score-threshold", "0"]) == 0
+                     "--delta-score", "0"]) == 0
         _assert_whole(out, count)
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []  # no temporary folder left
 
@@ -54,10 +54,10 @@ def test_kill_mid_write_leaves_one_whole_output(tmp_path, tabletop_dir):
     out = tmp_path / "out"
     long_run = _frames(tabletop_dir, tmp_path / "long", 6)
     assert main(["track", "--weights", str(weights), "--input", str(long_run), "--out", str(out), "--quiet",
-                 "--score-threshold", "0"]) == 0
+                 "--delta-score", "0"]) == 0
     short_run = _frames(tabletop_dir, tmp_path / "short", 3)
     command = [sys.executable, "-m", "stow.cli", "track", "--weights", str(weights), "--input", str(short_run),
-               "--out", str(out), "--quiet", "--score-threshold", "0"]
+               "--out", str(out), "--quiet", "--delta-score", "0"]
     process = subprocess.Popen(command, env={**os.environ, "OMP_NUM_THREADS": "1"})
     deadline = time.monotonic() + 120
     while process.poll() is None and time.monotonic() < deadline:

@@ -12,7 +12,7 @@ import torch
 from conftest import tiny_network, tiny_weights
 from safetensors.torch import load_file
 
-from stow.track.run import load_tracker
+from stow.methods import load_tracker
 from stow.weights import save_weights
 
 SCRIPT = Path(__file__).parents[1] / "benchmarks" / "tune_tracker.py"
@@ -31,11 +31,12 @@ def test_thresholds_and_similarity_travel_in_the_weights(tmp_path):
     path = save_weights(tmp_path / "w.safetensors", model, model.cfg,
                         info={"input_size": "64x48", "tracker": json.dumps(settings)})
     tracker = load_tracker(path)
-    assert (tracker.window, tracker.delta_score, tracker.delta_match, tracker.similarity) == (4, 0.35, 0.45, "latest")
-    assert load_tracker(path, delta_score=0.7).delta_score == 0.7  # an explicit option wins
-    assert load_tracker(path, delta_score=0.7).delta_match == 0.45  # and leaves the others as saved
+    assert (tracker.settings.window, tracker.settings.delta_score, tracker.settings.delta_match,
+            tracker.settings.similarity) == (4, 0.35, 0.45, "latest")
+    assert load_tracker(path, delta_score=0.7).settings.delta_score == 0.7  # an explicit option wins
+    assert load_tracker(path, delta_score=0.7).settings.delta_match == 0.45  # and leaves the others as saved
     old = load_tracker(tiny_weights(tmp_path / "old.safetensors"))  # a file from before the settings: the paper's
-    assert (old.delta_score, old.delta_match, old.similarity) == (0.6, 0.2, "max")
+    assert (old.settings.delta_score, old.settings.delta_match, old.settings.similarity) == (0.6, 0.2, "max")
     for text, error in (('{"delta_score": NaN}', "finite number"), ('{"similarity": "mean"}', "'max' \\(the paper\\)")):
         save_weights(tmp_path / "bad.safetensors", model, model.cfg, info={"tracker": text})
         with pytest.raises(ValueError, match=error):
@@ -51,6 +52,6 @@ def test_tune_tracker_scores_every_pair_and_writes_the_chosen_one(tmp_path, tabl
     out = tmp_path / "tuned.safetensors"
     script.write_settings(weights, out, 0.5, 0.9, chosen_on="val-set")
     tracker = load_tracker(out)
-    assert (tracker.delta_score, tracker.delta_match) == (0.5, 0.9)
+    assert (tracker.settings.delta_score, tracker.settings.delta_match) == (0.5, 0.9)
     before, after = load_file(str(weights)), load_file(str(out))
     assert before.keys() == after.keys() and all(torch.equal(before[k], after[k]) for k in before)

@@ -11,9 +11,8 @@ from conftest import TINY_NETWORK, tiny_network, tiny_weights
 from stow.config import TrackerConfig, load_config
 from stow.data import ytvis
 from stow.data.images import read_rgb
-from stow.track.run import load_tracker
+from stow.methods import load_tracker, train
 from stow.track.tracker import Tracker, TrackingSession, clips
-from stow.train.loop import train
 from stow.weights import save_weights, tracker_settings
 
 
@@ -53,9 +52,9 @@ def test_clips_cover_every_frame_once_and_each_spans_the_window():
 def test_tracker_frames_see_only_their_clip(images):
     """With a window of 3, the first three frames' masks do not depend on the frames after them."""
     model = tiny_network()
-    windowed = Tracker(model, (64, 48), delta_score=0.0, window=3).track(images)
-    alone = Tracker(model, (64, 48), delta_score=0.0, window=3).track(images[:3])
-    whole = Tracker(model, (64, 48), delta_score=0.0, window=len(images)).track(images)
+    windowed = Tracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3)).track(images)
+    alone = Tracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3)).track(images[:3])
+    whole = Tracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=len(images))).track(images)
     assert all(same_masks(frame_masks(windowed, t), frame_masks(alone, t)) for t in range(3))
     assert not all(same_masks(frame_masks(windowed, t), frame_masks(whole, t)) for t in range(3))
 
@@ -63,10 +62,10 @@ def test_tracker_frames_see_only_their_clip(images):
 def test_session_attends_to_the_most_recent_frames_and_keeps_no_masks(images):
     """Step t of a session with window 3 segments frame t as the tracker does on frames t-2..t alone."""
     model = tiny_network()
-    session = TrackingSession(model, (64, 48), delta_score=0.0, window=3)
+    session = TrackingSession(model, (64, 48), TrackerConfig(delta_score=0.0, window=3))
     for t, image in enumerate(images):
         seen = [obj.mask for obj in session.step(image)]
-        recent = Tracker(model, (64, 48), delta_score=0.0, window=3).track(images[max(0, t - 2):t + 1])
+        recent = Tracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3)).track(images[max(0, t - 2):t + 1])
         assert same_masks(seen, frame_masks(recent, min(t, 2))), f"frame {t}"
         assert len(session.features) == min(t + 1, 3)
     members = [m for trajectory in session.associator.trajectories for m in trajectory.members]
@@ -77,8 +76,8 @@ def test_the_window_travels_in_the_weights(tmp_path, tabletop_dir):
     model = tiny_network()
     path = save_weights(tmp_path / "w.safetensors", model, model.cfg,
                         info={"input_size": "64x48", "tracker": json.dumps({"window": 3})})
-    assert load_tracker(path).window == 3
-    assert load_tracker(path, window=5).window == 5  # an explicit option wins
+    assert load_tracker(path).settings.window == 3
+    assert load_tracker(path, window=5).settings.window == 5  # an explicit option wins
     assert tracker_settings(tiny_weights(tmp_path / "old.safetensors")) == TrackerConfig()  # a file from before
     for text, error in (("{", "not valid JSON"), ('{"window": 0}', "at least 1 frame"),
                         ('{"span": 3}', "unknown config key tracker.span")):

@@ -17,9 +17,9 @@ from conftest import TINY_NETWORK
 from stow.config import load_config
 from stow.config import Config
 from stow.model.stow import STOW
-from stow.train.loop import _optimizer, checkpoint_iteration, lr_factor, train
+from stow.methods import build_network, load_network, train
+from stow.train.loop import _optimizer, checkpoint_iteration, lr_factor
 from stow.train.losses import STOWCriterion
-from stow.weights import load_model
 
 TINY_MODEL = TINY_NETWORK + ["loss.num_points=256", "train.size=[64,48]", "train.frames=3", "train.log_every=1"]
 
@@ -43,7 +43,7 @@ def test_short_run_lowers_every_loss_term(plain_tabletop_dir, tmp_path):
         last = sum(float(r[term]) for r in rows[-15:]) / 15
         assert last < first, f"{term}: {first:.4f} -> {last:.4f}"
     assert len(_rows(tmp_path / "val.csv")) == 2
-    model = load_model(weights)
+    model = load_network(weights)
     assert model.cfg.hidden_dim == 32 and not model.training
 
 
@@ -57,7 +57,7 @@ def test_a_run_can_use_the_first_sequences_only_and_keep_weights_along_the_way(t
                                           "train.sequences=1", "train.keep_every=2", "train.checkpoint_every=1000"])
     train(cfg, progress=False)
     assert sorted(p.name for p in (tmp_path / "weights").iterdir()) == ["0000002.safetensors", "0000004.safetensors"]
-    assert load_model(tmp_path / "weights" / "0000002.safetensors").cfg.hidden_dim == 32
+    assert load_network(tmp_path / "weights" / "0000002.safetensors").cfg.hidden_dim == 32
 
 
 def test_cpu_bfloat16_trains_close_to_float32_but_not_bit_for_bit(plain_tabletop_dir, tmp_path, monkeypatch):
@@ -134,11 +134,10 @@ def test_two_cpu_processes_train_with_ddp(tabletop_dir, tmp_path):
     result = subprocess.run(cmd, env=env, capture_output=True, timeout=240)
     assert result.returncode == 0, result.stderr.decode()[-2000:]
     assert [int(r["iteration"]) for r in _rows(tmp_path / "log.csv")] == [1, 2, 3]  # rank 0 alone logs
-    assert load_model(tmp_path / "weights.safetensors").cfg.num_queries == 8
+    assert load_network(tmp_path / "weights.safetensors").cfg.num_queries == 8
 
 
 def test_a_run_can_start_from_another_architectures_encoder(tmp_path):
-    from stow.model import build_model
     from stow.train.loop import load_encoder
     from stow.weights import save_weights
 
@@ -146,7 +145,7 @@ def test_a_run_can_start_from_another_architectures_encoder(tmp_path):
     source_model = STOW.from_config(cfg.model)
     source = save_weights(tmp_path / "stow.safetensors", source_model, cfg.model)
     vita_cfg = load_config(None, TINY_MODEL + ["model.architecture=vita"]).model
-    vita = build_model(vita_cfg)
+    vita = build_network(vita_cfg)
     fresh = {k: v.clone() for k, v in vita.state_dict().items()}
     load_encoder(vita, source)
     for name, value in vita.state_dict().items():
@@ -154,10 +153,10 @@ def test_a_run_can_start_from_another_architectures_encoder(tmp_path):
             assert (value == source_model.state_dict()[name]).all(), name
         else:
             assert (value == fresh[name]).all(), name  # the decoder keeps its own initialisation
-    wider = build_model(load_config(None, TINY_MODEL + ["model.hidden_dim=48"]).model)
+    wider = build_network(load_config(None, TINY_MODEL + ["model.hidden_dim=48"]).model)
     with pytest.raises(ValueError, match="does not hold this config's encoder"):
         load_encoder(wider, source)
-    rgbd = build_model(load_config(None, TINY_MODEL + ["model.in_channels=4"]).model)
+    rgbd = build_network(load_config(None, TINY_MODEL + ["model.in_channels=4"]).model)
     load_encoder(rgbd, source)  # RGB weights start an RGB-D network, its depth channel at zero
     first = "backbone." + rgbd.backbone.first_conv
     assert (rgbd.state_dict()[first][:, :3] == source_model.state_dict()[first]).all()
@@ -170,12 +169,12 @@ def test_a_run_can_start_from_a_whole_network_and_counts_its_iterations(plain_ta
 
     first = train(load_config(None, TINY_MODEL + [f"train.data={plain_tabletop_dir}", f"train.out={tmp_path / 'a'}",
                                                    "train.iterations=3"]), progress=False)
-    start = load_model(first).state_dict()
+    start = load_network(first).state_dict()
     cfg = load_config(None, TINY_MODEL + [f"train.data={plain_tabletop_dir}", f"train.out={tmp_path / 'b'}",
                                           "train.iterations=2", "train.lr=1e-12", f"train.init_weights={first}"])
     second = train(cfg, progress=False)
     assert read_metadata(second)["trained_iterations"] == "5"  # 3 before, 2 here
-    after = load_model(second).state_dict()
+    after = load_network(second).state_dict()
     moved = max(float((after[k].float() - v.float()).abs().max()) for k, v in start.items())
     assert moved < 1e-6  # every weight started from the file (the decoder too), and a tiny lr keeps it there
     for other, named in (("model.num_queries=5", "model.num_queries is 5 here but 8 there"),

@@ -14,13 +14,11 @@ from stow.baselines.video_queries import VideoQueryTracker, query_tracks
 from stow.config import LossConfig, load_config
 from stow.data import ytvis
 from stow.data.images import read_rgb
-from stow.model import VITA, Mask2FormerVideo, build_model
+from stow.model import VITA, Mask2FormerVideo
+from stow.methods import build_network, load_network, load_tracker, train
 from stow.model.mask2former_video import clip_attention_mask
-from stow.track.run import load_tracker
 from stow.track.tracker import Tracker
-from stow.train.loop import train
 from stow.train.video_losses import VideoCriterion, clip_targets
-from stow.weights import load_model
 
 CLASSES = {"mask2former_video": Mask2FormerVideo, "vita": VITA}
 
@@ -29,7 +27,7 @@ TINY = TINY_NETWORK + ["model.multi_frame=false", "model.object_enc_layers=1", "
 
 def tiny(architecture: str):
     torch.manual_seed(0)
-    return build_model(load_config(None, TINY + [f"model.architecture={architecture}"]).model).eval()
+    return build_network(load_config(None, TINY + [f"model.architecture={architecture}"]).model).eval()
 
 
 @pytest.mark.parametrize("architecture", sorted(CLASSES))
@@ -134,7 +132,7 @@ def test_training_lowers_the_video_loss_and_the_weights_rebuild_the_network(arch
     values = [dict(zip(header, map(float, r.split(",")))) for r in rows[1:]]
     for term in ("mask", "dice", "total"):
         assert np.mean([v[term] for v in values[-5:]]) < np.mean([v[term] for v in values[:5]]), term
-    model = load_model(weights)
+    model = load_network(weights)
     assert model.cfg.architecture == architecture and isinstance(model, CLASSES[architecture])
     video = ytvis.load(tabletop_dir / "annotations.json")["videos"][0]
     images = [read_rgb(tabletop_dir / name) for name in video["file_names"]]  # longer than the clips trained on
@@ -148,5 +146,5 @@ def test_training_lowers_the_video_loss_and_the_weights_rebuild_the_network(arch
 
 
 def test_video_query_tracker_refuses_frame_level_weights():
-    with pytest.raises(ValueError, match="Mask2Former-video or VITA"):
+    with pytest.raises(ValueError, match="video queries"):
         VideoQueryTracker(tiny("stow"), (64, 48))

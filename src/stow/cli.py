@@ -129,7 +129,8 @@ def cmd_demo(args) -> int:
     from stow.pretrained import weights_for_data
     from stow.sim.generate import GenerateConfig, generate
     from stow.eval.evaluate import evaluate
-    from stow.track.run import TrackedSequence, load_tracker, read_video, results_entries
+    from stow.methods import load_tracker
+    from stow.track.run import TrackedSequence, read_video, results_entries
     from stow.track_report import write_report
     from stow.viz import contact_sheet, save_png, tracks_sheet
 
@@ -161,7 +162,7 @@ def cmd_demo(args) -> int:
 
 def cmd_train(args) -> int:
     from stow.config import load_config
-    from stow.train.loop import train
+    from stow.methods import train
 
     cfg = load_config(args.config, args.overrides)
     if args.data:  # paths are taken as given, not parsed as YAML
@@ -188,7 +189,8 @@ def _shipped_weights_for_track(args) -> Path:
 def cmd_track(args) -> int:
     import shlex
 
-    from stow.track.run import load_tracker, track_dataset, track_frames
+    from stow.methods import load_tracker
+    from stow.track.run import track_dataset, track_frames
     from stow.track_report import RunReport
 
     if (args.input is None) == (args.data is None):
@@ -208,9 +210,9 @@ def cmd_track(args) -> int:
     shipped = args.weights is None
     if shipped:
         args.weights = _shipped_weights_for_track(args)
-    given = {"window": args.window, "delta_score": args.score_threshold, "delta_match": args.match_threshold,
+    given = {"window": args.window, "delta_score": args.delta_score, "delta_match": args.delta_match,
              "similarity": args.similarity}
-    tracker = load_tracker(args.weights, args.device, **{k: v for k, v in given.items() if v is not None})
+    tracker = load_tracker(args.weights, args.method, args.device, **{k: v for k, v in given.items() if v is not None})
     if shipped:
         from stow.pretrained import describe
 
@@ -242,7 +244,7 @@ def cmd_eval(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from stow.model.onnx_export import export_onnx
+    from stow.onnx_export import export_onnx
 
     print(f"wrote {export_onnx(args.weights, args.out)}")
     return 0
@@ -251,9 +253,9 @@ def cmd_export(args) -> int:
 def cmd_benchmark(args) -> int:
     import shlex
 
-    from stow.benchmark.methods import parse_methods
     from stow.benchmark.report import write_report
     from stow.benchmark.run import run_benchmark
+    from stow.methods import parse_methods
 
     scene = args.scene
     summary = run_benchmark(
@@ -338,10 +340,14 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--depth", help="matching depth PNGs (16-bit millimetres), for RGB-D weights")
     track.add_argument("--data", type=Path, help="track every video of this dataset folder instead")
     track.add_argument("--out", type=Path, required=True)
-    track.add_argument("--score-threshold", type=float, help="delta_score: keep tokens above it "
-                                                             "(default: the weights' tracker settings, 0.6 if none)")
-    track.add_argument("--match-threshold", type=float, help="delta_match: false-alarm similarity "
-                                                             "(default: the weights' tracker settings, 0.2 if none)")
+    track.add_argument("--method", help="how to track: a method of the registry (stow.methods), e.g. stow, "
+                                        "stow-latest-member, minvis or sift with STOW weights, mask2former-video or "
+                                        "vita with theirs (default: the method of the weights' network)")
+    track.add_argument("--delta-score", type=float, help="keep object tokens whose existence score exceeds it "
+                                                         "(default: the weights' tracker settings, 0.6 if none)")
+    track.add_argument("--delta-match", type=float, help="false-alarm similarity: tokens matching no trajectory "
+                                                         "better start one (default: the weights' tracker settings, "
+                                                         "0.2 if none)")
     track.add_argument("--similarity", choices=["max", "latest"],
                        help="trajectory similarity: max over members (paper) or latest member (public code); "
                             "default: the weights' tracker settings, max if none")

@@ -72,13 +72,9 @@ def saved_model_config(path: str | Path) -> ModelConfig:
     return model_config(values, f"weights file {path} describes a network this version of stow cannot build")
 
 
-def load_model(path: str | Path, device: str | torch.device = "cpu"):
-    """Rebuild the network described by a weights file and load its weights (strictly)."""
-    from stow.model import build_model
-
-    cfg = saved_model_config(path)
-    cfg.pretrained = False  # the file holds every weight; no ImageNet file needed
-    model = build_model(cfg)
+def load_weights(model: torch.nn.Module, path: str | Path) -> torch.nn.Module:
+    """Load a weights file into the network it describes (every one of the network's weights must
+    be there; the criterion's, which training checkpoints also hold, are left out)."""
     try:
         state = load_file(str(path))
     except Exception as e:  # safetensors' own error types, e.g. on a truncated file
@@ -88,4 +84,4 @@ def load_model(path: str | Path, device: str | torch.device = "cpu"):
     if missing:
         raise ValueError(f"{path} lacks {len(missing)} weights of its own network, e.g. {sorted(missing)[0]}")
     model.load_state_dict({k: v for k, v in state.items() if k in model_keys}, strict=True)
-    return model.to(device).eval()
+    return model

@@ -14,6 +14,7 @@ import torch.nn.functional as F
 from scipy.optimize import linear_sum_assignment
 
 from stow.baselines import segment_frames
+from stow.config import TrackerConfig
 from stow.track.tracker import Track, check_stow_network
 
 
@@ -42,14 +43,16 @@ def track_scores(probabilities: np.ndarray, order: np.ndarray) -> np.ndarray:
 
 class MinVIS:
     """MinVIS with the tracker's interface; a frame's mask of a query-track is None where its query
-    has object probability at or below delta_score or an empty mask. Query-tracks with no mask in
+    has object probability at or below the settings' delta_score or an empty mask. Query-tracks with no mask in
     any frame are left out."""
 
-    def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6):
+    name = "minvis"  # as results records name it
+
+    def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None):
         check_stow_network(model)
         if model.cfg.multi_frame:
             raise ValueError("MinVIS segments frames independently: use weights trained with model.multi_frame=false")
-        self.model, self.input_size, self.delta_score = model.eval(), input_size, delta_score
+        self.model, self.input_size, self.settings = model.eval(), input_size, settings or TrackerConfig()
 
     @torch.no_grad()
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
@@ -62,7 +65,7 @@ class MinVIS:
             frame = F.interpolate(layer["masks"][0, t][None].float(), size=image.shape[:2], mode="bilinear",
                                   align_corners=False)[0].sigmoid().cpu().numpy() > 0.5
             for j, q in enumerate(order[t]):
-                if probabilities[t, q] > self.delta_score and frame[q].any():
+                if probabilities[t, q] > self.settings.delta_score and frame[q].any():
                     masks[j][t] = frame[q]
         seen = [j for j in range(order.shape[1]) if any(m is not None for m in masks[j])]
         seen.sort(key=lambda j: next(t for t, m in enumerate(masks[j]) if m is not None))

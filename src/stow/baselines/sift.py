@@ -11,6 +11,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
 from stow.baselines import segment_frames
+from stow.config import TrackerConfig
 from stow.track.tracker import Track, check_stow_network, frame_tokens
 
 RULES = ("hungarian", "greedy")
@@ -87,19 +88,21 @@ def link(images: list[np.ndarray], detections: list[list[tuple[float, np.ndarray
 
 
 class SiftTracker:
-    """Segment-then-track with the tracker's interface: per-frame tokens above delta_score with
+    """Segment-then-track with the tracker's interface: per-frame tokens above the settings' delta_score with
     exclusive masks, as Tracker keeps them, linked by SIFT matches."""
 
-    def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6, min_matches: int = 5,
+    name = "sift"  # as results records name it
+
+    def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None, min_matches: int = 5,
                  rule: str = "hungarian", ratio: float = 0.75):
         check_rule(rule)  # fail at construction, not at the first sequence
         check_stow_network(model)
-        self.model, self.input_size, self.delta_score = model.eval(), input_size, delta_score
+        self.model, self.input_size, self.settings = model.eval(), input_size, settings or TrackerConfig()
         self.min_matches, self.rule, self.ratio = min_matches, rule, ratio
 
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
         layer = segment_frames(self.model, images, self.input_size, depths)
         detections = [[(token.score, token.payload)
-                       for token in frame_tokens(layer, t, image.shape[:2], self.delta_score)]
+                       for token in frame_tokens(layer, t, image.shape[:2], self.settings.delta_score)]
                       for t, image in enumerate(images)]
         return link(images, detections, self.min_matches, self.rule, self.ratio)

@@ -10,6 +10,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from stow.config import TrackerConfig
+from stow.model.stow import STOW
 from stow.track.tracker import Track, sequence_input
 
 
@@ -23,10 +25,16 @@ def query_tracks(scores: np.ndarray, masks: list[np.ndarray]) -> list[Track]:
 
 
 class VideoQueryTracker:
-    def __init__(self, model, input_size: tuple[int, int]):
-        if model.cfg.architecture not in ("mask2former_video", "vita"):
-            raise ValueError(f"video-query tracking needs Mask2Former-video or VITA weights, not {model.cfg.architecture!r}")
-        self.model, self.input_size = model.eval(), input_size
+    """The video queries of a network that has them (Mask2Former-video, VITA) as tracks; of the tracker
+    settings, none apply."""
+
+    name = "video_queries"  # as results records name it
+
+    def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None):
+        if isinstance(model, STOW):
+            raise ValueError("video-query tracking needs the weights of a network with video queries "
+                             "(Mask2Former-video, VITA), not STOW's")
+        self.model, self.input_size, self.settings = model.eval(), input_size, settings or TrackerConfig()
 
     @torch.no_grad()
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:

@@ -17,22 +17,14 @@ from pathlib import Path
 
 import yaml
 
-from stow.baselines.minvis import MinVIS
-from stow.baselines.sift import SiftTracker
-from stow.baselines.video_queries import VideoQueryTracker
-from stow.benchmark.methods import METHODS, Method
 from stow.benchmark.pictures import comparison_sheet
 from stow.config import Config, load_config
 from stow.data import ytvis
 from stow.eval.evaluate import evaluate
 from stow.fileio import atomic_write_text
+from stow.methods import METHODS, Method, load_tracker, train
 from stow.track.run import track_dataset
-from stow.track.tracker import Tracker
 from stow.viz import save_png
-from stow.train.loop import train
-from stow.weights import input_size, load_model
-
-TRACKERS = {"stow": Tracker, "minvis": MinVIS, "sift": SiftTracker, "video_queries": VideoQueryTracker}
 
 
 def budget_overrides(base: Config, iterations: int | None) -> list[str]:
@@ -64,10 +56,6 @@ def check_run(cfg: Config) -> None:
         raise ValueError(f"{cfg.train.out} holds a run trained with another config; delete it or choose another --runs")
 
 
-def make_tracker(method: Method, weights: Path):
-    return TRACKERS[method.tracker](load_model(weights), input_size(weights), **method.options)
-
-
 def describe_data(root: Path) -> dict:
     """Counts, plus the `stow generate` command that remakes the dataset when its record allows."""
     data = ytvis.load(root / "annotations.json")
@@ -92,17 +80,17 @@ def score_method(method: Method, weights: Path, test_data: Path, out: Path, prog
     results, record = out / "results.json", out / "record.json"
     gt_path = test_data / "annotations.json"
     gt = ytvis.load(gt_path)
-    made_by = {"weights": _file_hash(weights), "tracker": method.tracker, "options": method.options,
+    made_by = {"weights": _file_hash(weights), "tracker": method.tracker.name, "options": method.settings,
                "test_data": _file_hash(gt_path)}
     if not (results.exists() and record.exists() and json.loads(record.read_text())["made_by"] == made_by):
-        tracker = make_tracker(method, weights)
+        tracker = load_tracker(weights, method.name)
         start = time.perf_counter()
         track_dataset(tracker, test_data, out, progress=progress)
         atomic_write_text(record, json.dumps({"made_by": made_by,
                                               "seconds_per_video": (time.perf_counter() - start) / len(gt["videos"])}))
     metrics = evaluate(gt, results, with_curve=True)
     return {"title": method.title, "run": method.run, "weights": str(weights), "overrides": list(method.overrides),
-            "tracker": method.tracker, "tracker_options": method.options, "paper": method.paper,
+            "tracker": method.tracker.name, "tracker_options": method.settings, "paper": method.paper,
             "curve": metrics.pop("curve"), "metrics": metrics,
             "seconds_per_video": json.loads(record.read_text())["seconds_per_video"]}
 

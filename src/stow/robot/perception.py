@@ -6,7 +6,7 @@ snapshot (the highest-scoring one if several do), and its mask in the last snaps
 or none when that track is not seen there, or no track starts there. `oracle` answers from the
 ground truth, which separates perception from grasping.
 
-Learned methods are the benchmark's (stow.benchmark.methods). Only weights of STOW's own training
+Learned methods are those of the registry (stow.methods). Only weights of STOW's own training
 run ship (stow.pretrained); the others need the weights of their run, e.g. from `stow benchmark`.
 """
 
@@ -16,23 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from stow.baselines.minvis import MinVIS
-from stow.baselines.sift import SiftTracker
-from stow.baselines.video_queries import VideoQueryTracker
-from stow.benchmark.methods import METHODS, Method
+from stow.methods import METHODS, Method, load_tracker
+from stow.names import chosen
 from stow.pretrained import describe, shipped, weights_for_data
 from stow.robot.trial import VISIBLE_PIXELS, Trial
-from stow.track.tracker import Track, Tracker
-from stow.weights import input_size, load_model, tracker_settings
+from stow.track.tracker import Track
 
 ORACLE = "oracle"
 ALIASES = {"stow-no-mfa": "stow-single-frame"}  # the issue's name for the ablation
-TRACKERS = {"stow": Tracker, "minvis": MinVIS, "sift": SiftTracker, "video_queries": VideoQueryTracker}
 SHIPPED_RUN = "stow"  # the training run whose weights stow ships
-
-
-def method_names() -> list[str]:
-    return [ORACLE, *METHODS, *ALIASES]
 
 
 def newborn_track(tracks: list[Track], frame: int) -> Track | None:
@@ -55,9 +47,7 @@ class TrackingMethod:
 
     def __init__(self, method: Method, weights: Path, device: str = "cpu"):
         self.name, self.weights = method.name, Path(weights)
-        settings = {"window": tracker_settings(weights).window} if method.tracker == "stow" else {}  # as stow track
-        self.tracker = TRACKERS[method.tracker](load_model(weights, device), input_size(weights),
-                                                **{**settings, **method.options})
+        self.tracker = load_tracker(weights, method.name, device)  # with the weights' tracker settings, as stow track
 
     def name_target(self, trial: Trial) -> np.ndarray | None:
         depths = trial.depths if self.tracker.model.cfg.in_channels == 4 else None
@@ -86,7 +76,7 @@ def default_weights(method: Method, scene: str) -> Path:
 
 def parse_weights(items: list[str], learned: list[str]) -> dict[str, Path]:
     """--weights arguments: METHOD=FILE, or one bare FILE when a single learned method is asked for."""
-    chosen: dict[str, Path] = {}
+    files: dict[str, Path] = {}
     for item in items:
         name, sep, path = item.partition("=")
         if not sep:
@@ -98,17 +88,15 @@ def parse_weights(items: list[str], learned: list[str]) -> dict[str, Path]:
         if name not in learned:
             raise ValueError(f"--weights {item}: {name!r} is not one of the learned methods asked for "
                              f"({', '.join(learned) or 'none'})")
-        chosen[name] = Path(path)
-    return chosen
+        files[name] = Path(path)
+    return files
 
 
 def resolve_methods(names: str, scene: str, weights: list[str] = (), device: str = "cpu") -> list:
     """The methods of a comma-separated list, each with its weights, in the order given; every
     name and weights file is checked before any is loaded."""
-    asked = [ALIASES.get(n.strip(), n.strip()) for n in names.split(",") if n.strip()]
-    unknown = [n for n in asked if n != ORACLE and n not in METHODS]
-    if unknown or not asked:
-        raise ValueError(f"unknown --method {', '.join(unknown) or '(none given)'}; choose from {', '.join(method_names())}")
+    choices = {ORACLE: ORACLE, **{name: name for name in METHODS}, **ALIASES}
+    asked = chosen(names, choices, "--method")
     if len(set(asked)) != len(asked):
         raise ValueError(f"--method {names} names a method twice")
     learned = [n for n in asked if n != ORACLE]

@@ -9,7 +9,7 @@ import re
 from pathlib import Path
 
 from stow.fileio import atomic_write_text
-from stow.benchmark.methods import METHODS
+from stow.methods import METHODS
 from stow.robot.outcome import OUTCOMES
 
 BEGIN, END = "<!-- begin stow-pick -->", "<!-- end stow-pick -->"

@@ -9,21 +9,19 @@ from __future__ import annotations
 import glob
 import json
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 from tqdm import tqdm
 
-from stow.baselines.video_queries import VideoQueryTracker
 from stow.data import ytvis
 from stow.data.images import IMAGE_SUFFIXES, frame_stems, name_order, read_depth, read_rgb
 from stow.fileio import atomic_write_text, replace_folder
 from stow.track.prelabels import check_unchanged, folder_names, record_written, write_prelabels
 from stow.track.tracker import Track, Tracker
 from stow.viz import frame_masks, overlay, save_png
-from stow.weights import input_size, load_model, tracker_settings
 
 
 @dataclass
@@ -37,17 +35,6 @@ class TrackedSequence:
 
 # report(path, sequences, results, about, note): writes report.html (see stow.track_report.RunReport)
 Report = Callable[[Path, list[TrackedSequence], list[dict], list[tuple[str, str]], str], Path]
-
-
-def load_tracker(weights: str | Path, device: str = "cpu", **options) -> Tracker | VideoQueryTracker:
-    """A tracker for a weights file, at the input size the network was trained with and with its
-    tracker settings (window, thresholds, similarity rule; an option given here wins): STOW's
-    associator, or for Mask2Former-video and VITA weights their video queries (which need no
-    association, so the associator's options do not apply)."""
-    model = load_model(weights, device)
-    if model.cfg.architecture != "stow":
-        return VideoQueryTracker(model, input_size(weights))
-    return Tracker(model, input_size(weights), **{**asdict(tracker_settings(weights)), **options})
 
 
 def frame_paths(source: str) -> list[Path]:

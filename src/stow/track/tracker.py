@@ -2,8 +2,8 @@
 associate them frame by frame. `Tracker.track` takes a whole sequence; `TrackingSession.step`
 takes one snapshot at a time, for a robot that gets a new image after each placement.
 
-Multi-frame attention spans at most `window` frames (the weights' tracker settings): the tracker
-decodes a sequence in consecutive clips of that many frames, the session the most recent frames.
+Multi-frame attention spans at most `window` frames (a tracker setting, stow.config.TrackerConfig):
+the tracker decodes a sequence in consecutive clips of that many frames, the session the most recent frames.
 Identities across clips, and across a session's whole history, come from the trajectory bank. So
 memory is bounded and a session's cost per step stops growing, whatever the length.
 """
@@ -19,7 +19,7 @@ import torch.nn.functional as F
 
 from stow.config import TrackerConfig
 from stow.data.images import network_depth, network_rgb
-from stow.model.stow import FrameFeatures
+from stow.model.stow import STOW, FrameFeatures
 from stow.track.associator import Associator, Token, check_thresholds
 
 ENCODE_CHUNK = 4  # frames encoded at once: larger batches leave the cache and gain nothing (docs/benchmarks.md)
@@ -76,9 +76,9 @@ def sequence_input(model, images: list[np.ndarray], size: tuple[int, int],
 
 def check_stow_network(model) -> None:
     """The trackers built on per-frame tokens need STOW's network, not a video baseline's."""
-    if model.cfg.architecture != "stow":
-        raise ValueError(f"these are {model.cfg.architecture} weights, whose tracks are their video queries: use "
-                         "stow.baselines.video_queries.VideoQueryTracker (stow track picks it by itself)")
+    if not isinstance(model, STOW):
+        raise ValueError(f"these are {model.cfg.architecture} weights, whose tracks are their video queries: track them "
+                         "with their own method (stow track picks it when --method is left out)")
 
 
 def frame_tokens(layer: dict, t: int, image_size: tuple[int, int], delta_score: float,
@@ -131,29 +131,31 @@ def clips(length: int, window: int) -> list[tuple[int, int, int]]:
 
 
 class Tracker:
-    """Segment and track a whole sequence, in clips of at most `window` frames."""
+    """Segment and track a whole sequence, in clips of at most `settings.window` frames."""
 
-    def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6, delta_match: float = 0.2,
-                 similarity: str = "max", window: int = TrackerConfig.window):
+    name = "stow"  # the tracking rule, as results records name it
+
+    def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None):
+        settings = settings or TrackerConfig()
         check_stow_network(model)
-        check_thresholds(delta_score, delta_match)  # before any frame is read
-        check_window(window)
-        self.model, self.input_size, self.window = model.eval(), input_size, window
-        self.delta_score, self.delta_match, self.similarity = delta_score, delta_match, similarity
+        check_thresholds(settings.delta_score, settings.delta_match)  # before any frame is read
+        check_window(settings.window)
+        self.model, self.input_size, self.settings = model.eval(), input_size, settings
 
     @torch.no_grad()
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
         if not images:
             raise ValueError("track() needs at least one frame")
-        associator = Associator(self.delta_score, self.delta_match, self.similarity)
+        settings = self.settings
+        associator = Associator(settings.delta_score, settings.delta_match, settings.similarity)
         for t, (final, index) in enumerate(self.decoded_frames(images, depths)):
-            associator.step(frame_tokens(final, index, images[t].shape[:2], self.delta_score, frame=t))
+            associator.step(frame_tokens(final, index, images[t].shape[:2], settings.delta_score, frame=t))
         return associated_tracks(associator, len(images))
 
     @torch.no_grad()
     def decoded_frames(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None):
         """(final decoder layer of its clip, index in that clip) of every frame, in order."""
-        for start, stop, first_new in clips(len(images), self.window):
+        for start, stop, first_new in clips(len(images), self.settings.window):
             frames = sequence_input(self.model, images[start:stop], self.input_size,
                                     None if depths is None else depths[start:stop])
             final = self.model.decode(encode(self.model, frames), final_only=True)["layers"][-1]
@@ -185,13 +187,13 @@ class TrackingSession:
     when its frame was the newest (its mask goes to the caller only), for ids over the whole session.
     """
 
-    def __init__(self, model, input_size: tuple[int, int], delta_score: float = 0.6, delta_match: float = 0.2,
-                 similarity: str = "max", window: int = TrackerConfig.window):
+    def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None):
+        settings = settings or TrackerConfig()
         check_stow_network(model)
-        check_window(window)
-        self.model, self.input_size, self.delta_score = model.eval(), input_size, delta_score
-        self.associator = Associator(delta_score, delta_match, similarity)
-        self.features: deque[FrameFeatures] = deque(maxlen=window)
+        check_window(settings.window)
+        self.model, self.input_size, self.delta_score = model.eval(), input_size, settings.delta_score
+        self.associator = Associator(settings.delta_score, settings.delta_match, settings.similarity)
+        self.features: deque[FrameFeatures] = deque(maxlen=settings.window)
         self.frames_seen = 0
         self.frame_size: tuple[int, int] | None = None  # (h, w) of the first frame: a track's masks share one size
 

@@ -28,11 +28,8 @@ from stow.config import Config, ModelConfig
 from stow.data import ytvis
 from stow.data.dataset import SequenceDataset, collate
 from stow.fileio import atomic_write, atomic_write_text
-from stow.model import build_model
 from stow.model.backbone import widen_first_conv
 from stow.model.stow import SegmentationNetwork
-from stow.train.losses import STOWCriterion
-from stow.train.video_losses import VideoCriterion, VITACriterion
 from stow.weights import read_metadata, save_weights, saved_model_config
 
 POINTER = "checkpoint.json"
@@ -55,14 +52,6 @@ class TrainingStep(torch.nn.Module):
             outputs = {key: [{k: v.float() for k, v in layer.items()} for layer in layers]
                        for key, layers in outputs.items()}
             return self.criterion(outputs, targets)
-
-
-CRITERIA = {"stow": STOWCriterion, "mask2former_video": VideoCriterion, "vita": VITACriterion}
-
-
-def build_criterion(cfg: Config) -> torch.nn.Module:
-    """The objective that fits the network: STOW's, or the video baselines' clip-level one."""
-    return CRITERIA[cfg.model.architecture](cfg.loss)
 
 
 ENCODER_PREFIXES = ("backbone.", "pixel_decoder.")
@@ -264,8 +253,10 @@ def evaluate_losses(step: TrainingStep, dataset: SequenceDataset, device: torch.
     return totals
 
 
-def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
-    """Train per `cfg`; returns the path of the final weights file."""
+def run_training(cfg: Config, architecture, resume: bool = False, progress: bool = True) -> Path:
+    """Train per `cfg` the network of `architecture` (its .network class, built from cfg.model, and its
+    .criterion, from cfg.loss: an entry of stow.methods.ARCHITECTURES, through which stow.methods.train
+    calls this); returns the path of the final weights file."""
     rank, world, device = _distributed()
     run = Path(cfg.train.out)
     saved = checkpoint_iteration(run)
@@ -284,13 +275,13 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
             atomic_write_text(run / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     torch.manual_seed(cfg.train.seed + rank)
 
-    model = build_model(cfg.model)
+    model = architecture.network(cfg.model)
     if cfg.train.init_encoder:
         load_encoder(model, cfg.train.init_encoder)  # a resumed run's checkpoint overrides it below
     if cfg.train.init_weights:
         load_network(model, cfg.train.init_weights)
     model = model.to(device)
-    criterion = build_criterion(cfg).to(device)
+    criterion = architecture.criterion(cfg.loss).to(device)
     step = TrainingStep(model, criterion)
     optimizer = _optimizer(model, criterion, cfg.train)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda it: lr_factor(it, cfg.train))

@@ -19,7 +19,9 @@ import torch
 from torch import Tensor, nn
 
 from stow.fileio import atomic_write
-from stow.weights import input_size, load_model, tracker_settings
+from stow.methods import load_network
+from stow.model.stow import STOW
+from stow.weights import input_size, tracker_settings
 
 OUTPUTS = ("logits", "masks", "track")  # [T, Q, 2] existence logits (0 = object); [T, Q, H/4, W/4] mask logits; [T, Q, D] unit embeddings
 OPSET = 17
@@ -42,8 +44,8 @@ def export_onnx(weights: str | Path, out: str | Path, example_frames: int = 2) -
     """Write the ONNX graph of a weights file's network (a STOW network) to `out`, atomically."""
     import onnx
 
-    model = load_model(weights)
-    if model.cfg.architecture != "stow":
+    model = load_network(weights)
+    if not isinstance(model, STOW):
         raise ValueError(f"{weights} holds a {model.cfg.architecture} network; stow export writes STOW networks only")
     width, height = input_size(weights)
     example = torch.rand(example_frames, model.cfg.in_channels, height, width)

@@ -1,0 +1,138 @@
+"""The registry of methods: every method stow can train and track with, by name.
+
+A method is a network (the class a weights file's model.architecture names, trained by its own
+objective) read out by a tracker (how the network's output becomes tracks), with the tracker
+settings it fixes and the config overrides of the run that trains it. Training, `stow track
+--method`, `stow benchmark` and `stow pick` all look methods up here, so nothing below this module
+branches on a method's name: the networks, criteria and trackers only know their own part.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from stow.baselines.minvis import MinVIS
+from stow.baselines.sift import SiftTracker
+from stow.baselines.video_queries import VideoQueryTracker
+from stow.config import Config, ModelConfig
+from stow.model.mask2former_video import Mask2FormerVideo
+from stow.model.stow import STOW, SegmentationNetwork
+from stow.model.vita import VITA
+from stow.names import chosen
+from stow.track.tracker import Tracker
+from stow.train.losses import STOWCriterion
+from stow.train.loop import run_training
+from stow.train.video_losses import VideoCriterion, VITACriterion
+from stow.weights import input_size, load_weights, saved_model_config, tracker_settings
+
+
+@dataclass(frozen=True)
+class Architecture:
+    """A network family, as model.architecture names it: its class and the objective that trains it."""
+
+    network: type[SegmentationNetwork]
+    criterion: type[torch.nn.Module]
+
+
+ARCHITECTURES = {
+    "stow": Architecture(STOW, STOWCriterion),
+    "mask2former_video": Architecture(Mask2FormerVideo, VideoCriterion),
+    "vita": Architecture(VITA, VITACriterion),
+}
+
+# no multi-frame attention and no tracking terms: MinVIS's image model; in VITA, its frame decoder's objective
+FRAME_LOSSES_ONLY = ("model.multi_frame=false", "loss.contrastive_weight=0", "loss.softmax_weight=0")
+
+
+@dataclass(frozen=True)
+class Method:
+    name: str
+    title: str
+    tracker: type  # built as tracker(network, input_size, settings): Tracker, MinVIS, SiftTracker, VideoQueryTracker
+    architecture: str = "stow"  # the network it tracks with (a key of ARCHITECTURES)
+    training: tuple[str, ...] = ()  # config overrides, besides the architecture, of the run that trains it
+    run: str = "stow"  # that run's name: methods that differ only in how they track share one
+    settings: dict = field(default_factory=dict)  # tracker settings it fixes, over the weights file's
+    paper: dict = field(default_factory=dict)  # the paper's figures for it, see PAPER_SOURCES in stow.benchmark.report
+
+    @property
+    def overrides(self) -> tuple[str, ...]:
+        """The config overrides of its training run, on top of a scene's config."""
+        named = () if self.architecture == ModelConfig.architecture else (f"model.architecture={self.architecture}",)
+        return named + self.training
+
+
+METHODS = {m.name: m for m in (
+    Method("stow", "STOW", Tracker,
+           paper={"shelf_real": (55.6, 81.3), "tabletop_real": (49.7, 75.4), "tabletop_syn": (74.1, 89.3),
+                  "tabletop_syn_image": (87.6, 95.3)}),
+    Method("stow-single-frame", "STOW without multi-frame attention", Tracker, training=("model.multi_frame=false",),
+           run="stow-single-frame", paper={"shelf_real": (51.8, 78.7), "tabletop_real": (44.4, 68.5)}),
+    Method("stow-latest-member", "STOW, latest-member similarity (public code's rule)", Tracker,
+           settings={"similarity": "latest"}),
+    Method("minvis", "MinVIS", MinVIS, training=FRAME_LOSSES_ONLY, run="per-frame",
+           paper={"shelf_real": (6.3, 21.2), "tabletop_real": (0.7, 0.0), "tabletop_syn": (0.3, 2.6),
+                  "tabletop_syn_image": (82.4, 91.8)}),
+    Method("mask2former-video", "Mask2Former-video", VideoQueryTracker, "mask2former_video", FRAME_LOSSES_ONLY,
+           run="mask2former-video",
+           paper={"shelf_real": (35.0, 66.1), "tabletop_real": (27.7, 56.7), "tabletop_syn": (71.6, 83.7),
+                  "tabletop_syn_image": (72.8, 82.6)}),
+    Method("vita", "VITA", VideoQueryTracker, "vita", FRAME_LOSSES_ONLY, run="vita",
+           paper={"shelf_real": (42.7, 70.1), "tabletop_real": (26.6, 55.0), "tabletop_syn": (69.4, 81.9),
+                  "tabletop_syn_image": (70.6, 80.2)}),
+    Method("sift", "Segment-then-track (SIFT)", SiftTracker, training=FRAME_LOSSES_ONLY, run="per-frame",
+           paper={"tabletop_syn_image": (67.3, 82.9)}),  # the paper's UCN, image AP only
+)}
+
+
+def parse_methods(text: str | None) -> list[Method]:
+    """A comma-separated list of method names (None = all), in the order given."""
+    return list(METHODS.values()) if text is None else chosen(text, METHODS, "method")
+
+
+def architecture(cfg: ModelConfig) -> Architecture:
+    if cfg.architecture not in ARCHITECTURES:
+        raise ValueError(f"model.architecture must be one of {sorted(ARCHITECTURES)}, not {cfg.architecture!r}")
+    return ARCHITECTURES[cfg.architecture]
+
+
+def build_network(cfg: ModelConfig) -> SegmentationNetwork:
+    """The untrained network `cfg.architecture` names."""
+    return architecture(cfg).network(cfg)
+
+
+def load_network(path: str | Path, device: str | torch.device = "cpu") -> SegmentationNetwork:
+    """The network a weights file describes, with its weights, ready to run."""
+    cfg = saved_model_config(path)
+    cfg.pretrained = False  # the file holds every weight; no ImageNet file needed
+    return load_weights(build_network(cfg), path).to(device).eval()
+
+
+def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
+    """Train the network cfg.model.architecture names with its own objective (stow.train.loop);
+    returns the final weights file."""
+    return run_training(cfg, architecture(cfg.model), resume, progress)
+
+
+def default_method(network: SegmentationNetwork) -> Method:
+    """The method a network's weights track with when none is named: the first of its architecture."""
+    return next(m for m in METHODS.values() if m.architecture == network.cfg.architecture)
+
+
+def load_tracker(weights: str | Path, method: str | None = None, device: str = "cpu", **settings):
+    """A tracker of `method` (default: the one of the weights' network) for a weights file, at the input
+    size the network was trained with. Tracker settings: the file's, then the method's, then `settings`."""
+    if method is not None and method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    network = load_network(weights, device)
+    chosen_method = METHODS[method] if method is not None else default_method(network)
+    if network.cfg.architecture != chosen_method.architecture:
+        raise ValueError(f"--method {chosen_method.name} tracks with {chosen_method.architecture} weights, but "
+                         f"{weights} holds a {network.cfg.architecture} network; pass the weights of its training "
+                         f"run ({' '.join(chosen_method.overrides) or 'the config as it is'})")
+    config = dataclasses.replace(tracker_settings(weights), **{**chosen_method.settings, **settings})
+    return chosen_method.tracker(network, input_size(weights), config)

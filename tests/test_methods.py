@@ -1,0 +1,69 @@
+"""The method registry: every method runs from `stow track --method` on a folder of frames, with the
+weights of its own training run's network; tracker settings come from the file, then the method,
+then the command line."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import pytest
+from conftest import TINY_NETWORK
+
+from stow.cli import main
+from stow.config import load_config
+from stow.data import ytvis
+from stow.methods import METHODS, build_network, load_tracker
+from stow.weights import save_weights
+
+
+def method_weights(path, method) -> str:
+    """Untrained weights of the network the method's training run would make (its config overrides)."""
+    cfg = load_config(None, TINY_NETWORK + list(method.overrides)).model
+    return str(save_weights(path, build_network(cfg), cfg, info={"input_size": "64x48"}))
+
+
+@pytest.fixture()
+def frames(tmp_path, tabletop_dir):
+    video = ytvis.load(tabletop_dir / "annotations.json")["videos"][0]
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for t, name in enumerate(video["file_names"]):
+        cv2.imwrite(str(folder / f"shot{t:02d}.png"), cv2.imread(str(tabletop_dir / name)))
+    return folder, video["length"]
+
+
+@pytest.mark.parametrize("name", list(METHODS))
+def test_every_method_tracks_a_folder_of_frames_from_stow_track(name, tmp_path, frames):
+    folder, length = frames
+    weights = method_weights(tmp_path / "w.safetensors", METHODS[name])
+    out = tmp_path / "out"
+    assert main(["track", "--method", name, "--weights", weights, "--input", str(folder), "--out", str(out),
+                 "--delta-score", "0", "--quiet"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results and all(len(r["segmentations"]) == length for r in results)
+    assert sum(s is not None for r in results for s in r["segmentations"]) > 0
+
+
+def test_a_method_refuses_the_weights_of_another_network_and_unknown_names_list_the_choices(tmp_path, frames, capsys):
+    folder, _ = frames
+    stow_weights = method_weights(tmp_path / "stow.safetensors", METHODS["stow"])
+    args = ["--weights", stow_weights, "--input", str(folder), "--out", str(tmp_path / "out"), "--quiet"]
+    assert main(["track", "--method", "vita", *args]) == 1
+    assert "--method vita tracks with vita weights" in capsys.readouterr().err
+    assert main(["track", "--method", "nope", *args]) == 1
+    assert "unknown method 'nope'; choose from stow, stow-single-frame" in capsys.readouterr().err
+
+
+def test_tracker_settings_come_from_the_file_then_the_method_then_the_caller(tmp_path):
+    method = METHODS["stow"]
+    cfg = load_config(None, TINY_NETWORK).model
+    saved = {"window": 3, "delta_score": 0.3, "delta_match": 0.4, "similarity": "max"}
+    weights = save_weights(tmp_path / "w.safetensors", build_network(cfg), cfg,
+                           info={"input_size": "64x48", "tracker": json.dumps(saved)})
+    assert load_tracker(weights).settings.similarity == "max" and method.settings == {}
+    latest = load_tracker(weights, "stow-latest-member").settings
+    assert (latest.similarity, latest.window, latest.delta_score) == ("latest", 3, 0.3)
+    assert load_tracker(weights, "stow-latest-member", similarity="max").settings.similarity == "max"
+    video = method_weights(tmp_path / "vita.safetensors", METHODS["vita"])
+    assert type(load_tracker(video)) is METHODS["vita"].tracker  # without --method: the method of the weights' network
