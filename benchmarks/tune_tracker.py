@@ -29,7 +29,8 @@ from stow.fileio import atomic_write
 from stow.track.associator import Associator
 from stow.methods import load_tracker
 from stow.track.run import read_video, results_entries
-from stow.track.tracker import Track, associated_tracks, frame_tokens
+from stow.track.tracker import associated_tracks, frame_tokens
+from stow.track.tracks import Track
 from stow.weights import read_metadata, tracker_settings
 
 
@@ -73,8 +74,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", type=Path, required=True)
     parser.add_argument("--data", type=Path, required=True, help="a validation dataset (not the test set)")
-    parser.add_argument("--scores", type=float, nargs="+", default=[0.3, 0.4, 0.5, 0.6, 0.7])
-    parser.add_argument("--matches", type=float, nargs="+", default=[0.1, 0.2, 0.3, 0.4, 0.5])
+    parser.add_argument("--scores", type=float, nargs="+", default=[0.5, 0.6, 0.7, 0.8, 0.9])
+    parser.add_argument("--matches", type=float, nargs="+", default=[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7])
     parser.add_argument("--write", type=Path, help="write the weights with the best thresholds here (may be --weights)")
     args = parser.parse_args()
     figures = sweep(args.weights, args.data, args.scores, args.matches)

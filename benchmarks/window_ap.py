@@ -1,4 +1,4 @@
-"""Video AP of the trackers against the multi-frame attention window: offline (`Tracker`, clips of
+"""Video AP of the trackers against the multi-frame attention window: offline (`STOWTracker`, clips of
 `window` frames) and online (`TrackingSession`, the `window` most recent frames), each window
 against full-sequence attention (a window as long as the longest sequence).
 
@@ -19,7 +19,8 @@ from stow.data import ytvis
 from stow.eval.evaluate import evaluate
 from stow.methods import load_tracker
 from stow.track.run import read_video, results_entries
-from stow.track.tracker import Track, TrackingSession
+from stow.track.tracker import TrackingSession
+from stow.track.tracks import Track
 
 HERE = Path(__file__).resolve().parents[1]
 

@@ -301,7 +301,7 @@ CASES = {
                                     "which stow track did not write"),
     "track device nonsense": (lambda w, d: _track(w, d, "--device", "gpu"), "--device gpu is not a device"),
     "track threshold nan": (lambda w, d: _track(w, d, "--delta-score", "nan"),
-                            "score threshold (delta_score) must be a finite number"),
+                            "tracker.delta_score must be a finite number"),
     "track depth count": (lambda w, d: _track(w, d, "--depth", str(w["depth"] / "0[0-2].png"), weights="rgbd"),
                           "6 frames but 3 depth images"),
     "track unreadable frame": (lambda w, d: ["track", "--weights", str(w["weights"]), "--input",

@@ -17,7 +17,7 @@ from stow.robot.perception import Oracle, newborn_track, resolve_methods
 from stow.robot.run import pick_all
 from stow.robot.suction import LIFTED, LIP_TRAVEL
 from stow.robot.trial import make_trial
-from stow.track.tracker import Track
+from stow.track.tracks import Track
 
 SMALL = (160, 120)
 FOCAL = 200.0

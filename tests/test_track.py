@@ -17,7 +17,7 @@ from stow.config import TrackerConfig
 from stow.data import ytvis
 from stow.data.images import read_rgb
 from stow.methods import load_network
-from stow.track.tracker import Tracker, TrackingSession
+from stow.track.tracker import STOWTracker, TrackingSession
 
 
 def test_weights_round_trip(tmp_path):
@@ -80,7 +80,7 @@ def test_online_session_matches_offline_without_multi_frame(tmp_path, tabletop_d
     model = tiny_network(multi_frame=False)
     video = ytvis.load(tabletop_dir / "annotations.json")["videos"][0]
     images = [read_rgb(tabletop_dir / name) for name in video["file_names"]]
-    tracks = Tracker(model, (64, 48), TrackerConfig(delta_score=0.0)).track(images)
+    tracks = STOWTracker(model, (64, 48), TrackerConfig(delta_score=0.0)).track(images)
     session = TrackingSession(model, (64, 48), TrackerConfig(delta_score=0.0))
     for t, image in enumerate(images):
         seen = {obj.id: obj.mask for obj in session.step(image)}

@@ -12,7 +12,7 @@ from stow.config import TrackerConfig, load_config
 from stow.data import ytvis
 from stow.data.images import read_rgb
 from stow.methods import load_tracker, train
-from stow.track.tracker import Tracker, TrackingSession, clips
+from stow.track.tracker import STOWTracker, TrackingSession, clips
 from stow.weights import save_weights, tracker_settings
 
 
@@ -52,9 +52,9 @@ def test_clips_cover_every_frame_once_and_each_spans_the_window():
 def test_tracker_frames_see_only_their_clip(images):
     """With a window of 3, the first three frames' masks do not depend on the frames after them."""
     model = tiny_network()
-    windowed = Tracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3)).track(images)
-    alone = Tracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3)).track(images[:3])
-    whole = Tracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=len(images))).track(images)
+    windowed = STOWTracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3)).track(images)
+    alone = STOWTracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3)).track(images[:3])
+    whole = STOWTracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=len(images))).track(images)
     assert all(same_masks(frame_masks(windowed, t), frame_masks(alone, t)) for t in range(3))
     assert not all(same_masks(frame_masks(windowed, t), frame_masks(whole, t)) for t in range(3))
 
@@ -65,7 +65,8 @@ def test_session_attends_to_the_most_recent_frames_and_keeps_no_masks(images):
     session = TrackingSession(model, (64, 48), TrackerConfig(delta_score=0.0, window=3))
     for t, image in enumerate(images):
         seen = [obj.mask for obj in session.step(image)]
-        recent = Tracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3)).track(images[max(0, t - 2):t + 1])
+        recent = STOWTracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3))
+        recent = recent.track(images[max(0, t - 2):t + 1])
         assert same_masks(seen, frame_masks(recent, min(t, 2))), f"frame {t}"
         assert len(session.features) == min(t + 1, 3)
     members = [m for trajectory in session.associator.trajectories for m in trajectory.members]

@@ -17,7 +17,7 @@ from stow.data.images import read_rgb
 from stow.model import VITA, Mask2FormerVideo
 from stow.methods import build_network, load_network, load_tracker, train
 from stow.model.mask2former_video import clip_attention_mask
-from stow.track.tracker import Tracker
+from stow.track.tracker import STOWTracker
 from stow.train.video_losses import VideoCriterion, clip_targets
 
 CLASSES = {"mask2former_video": Mask2FormerVideo, "vita": VITA}
@@ -140,7 +140,7 @@ def test_training_lowers_the_video_loss_and_the_weights_rebuild_the_network(arch
     assert isinstance(tracker, VideoQueryTracker)
     tracks = tracker.track(images)
     assert tracks and all(len(t.masks) == len(images) for t in tracks)
-    for frame_tracker in (Tracker, MinVIS):  # these read per-frame tokens of STOW's network
+    for frame_tracker in (STOWTracker, MinVIS):  # these read per-frame tokens of STOW's network
         with pytest.raises(ValueError, match=f"{architecture} weights"):
             frame_tracker(model, (64, 48))
 

@@ -211,7 +211,7 @@ def cmd_track(args) -> int:
     if shipped:
         args.weights = _shipped_weights_for_track(args)
     given = {"window": args.window, "delta_score": args.delta_score, "delta_match": args.delta_match,
-             "similarity": args.similarity}
+             "similarity": args.similarity, "mask_threshold": args.mask_threshold}
     tracker = load_tracker(args.weights, args.method, args.device, **{k: v for k, v in given.items() if v is not None})
     if shipped:
         from stow.pretrained import describe
@@ -348,6 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--delta-match", type=float, help="false-alarm similarity: tokens matching no trajectory "
                                                          "better start one (default: the weights' tracker settings, "
                                                          "0.2 if none)")
+    track.add_argument("--mask-threshold", type=float, help="a pixel is in an object's mask where its mask probability "
+                                                            "exceeds it (default: the weights' tracker settings, 0.5 "
+                                                            "if none)")
     track.add_argument("--similarity", choices=["max", "latest"],
                        help="trajectory similarity: max over members (paper) or latest member (public code); "
                             "default: the weights' tracker settings, max if none")

@@ -101,6 +101,7 @@ class TrackerConfig:
     delta_score: float = 0.6  # keep object tokens whose existence score exceeds it (the paper's value)
     delta_match: float = 0.2  # the similarity of a new trajectory: tokens matching no trajectory better start one
     similarity: str = "max"  # a trajectory's similarity to a token: max over its members (paper) or its latest one
+    mask_threshold: float = 0.5  # a pixel is in an object's mask where its mask probability exceeds it
 
 
 SIMILARITIES = ("max", "latest")
@@ -194,6 +195,9 @@ def _check_tracker(tracker: TrackerConfig, where: str) -> None:
     for name in ("delta_score", "delta_match"):  # NaN compares false with everything: it would keep or drop every token
         if not math.isfinite(getattr(tracker, name)):
             raise ValueError(f"{where}: tracker.{name} must be a finite number, not {getattr(tracker, name)}")
+    if not 0.0 <= tracker.mask_threshold < 1.0:  # NaN fails too
+        raise ValueError(f"{where}: tracker.mask_threshold must be a probability from 0 up to 1, "
+                         f"not {tracker.mask_threshold}")
     if tracker.similarity not in SIMILARITIES:
         raise ValueError(f"{where}: tracker.similarity must be 'max' (the paper) or 'latest' (the public code), "
                          f"not {tracker.similarity!r}")

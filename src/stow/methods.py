@@ -18,12 +18,12 @@ import torch
 from stow.baselines.minvis import MinVIS
 from stow.baselines.sift import SiftTracker
 from stow.baselines.video_queries import VideoQueryTracker
-from stow.config import Config, ModelConfig
+from stow.config import Config, ModelConfig, tracker_config
 from stow.model.mask2former_video import Mask2FormerVideo
 from stow.model.stow import STOW, SegmentationNetwork
 from stow.model.vita import VITA
 from stow.names import chosen
-from stow.track.tracker import Tracker
+from stow.track.tracker import STOWTracker
 from stow.train.losses import STOWCriterion
 from stow.train.loop import run_training
 from stow.train.video_losses import VideoCriterion, VITACriterion
@@ -52,7 +52,7 @@ FRAME_LOSSES_ONLY = ("model.multi_frame=false", "loss.contrastive_weight=0", "lo
 class Method:
     name: str
     title: str
-    tracker: type  # built as tracker(network, input_size, settings): Tracker, MinVIS, SiftTracker, VideoQueryTracker
+    tracker: type  # a stow.track.tracks.Tracker, built as tracker(network, input_size, settings)
     architecture: str = "stow"  # the network it tracks with (a key of ARCHITECTURES)
     training: tuple[str, ...] = ()  # config overrides, besides the architecture, of the run that trains it
     run: str = "stow"  # that run's name: methods that differ only in how they track share one
@@ -67,12 +67,13 @@ class Method:
 
 
 METHODS = {m.name: m for m in (
-    Method("stow", "STOW", Tracker,
+    Method("stow", "STOW", STOWTracker,
            paper={"shelf_real": (55.6, 81.3), "tabletop_real": (49.7, 75.4), "tabletop_syn": (74.1, 89.3),
                   "tabletop_syn_image": (87.6, 95.3)}),
-    Method("stow-single-frame", "STOW without multi-frame attention", Tracker, training=("model.multi_frame=false",),
-           run="stow-single-frame", paper={"shelf_real": (51.8, 78.7), "tabletop_real": (44.4, 68.5)}),
-    Method("stow-latest-member", "STOW, latest-member similarity (public code's rule)", Tracker,
+    Method("stow-single-frame", "STOW without multi-frame attention", STOWTracker,
+           training=("model.multi_frame=false",), run="stow-single-frame",
+           paper={"shelf_real": (51.8, 78.7), "tabletop_real": (44.4, 68.5)}),
+    Method("stow-latest-member", "STOW, latest-member similarity (public code's rule)", STOWTracker,
            settings={"similarity": "latest"}),
     Method("minvis", "MinVIS", MinVIS, training=FRAME_LOSSES_ONLY, run="per-frame",
            paper={"shelf_real": (6.3, 21.2), "tabletop_real": (0.7, 0.0), "tabletop_syn": (0.3, 2.6),
@@ -134,5 +135,5 @@ def load_tracker(weights: str | Path, method: str | None = None, device: str = "
         raise ValueError(f"--method {chosen_method.name} tracks with {chosen_method.architecture} weights, but "
                          f"{weights} holds a {network.cfg.architecture} network; pass the weights of its training "
                          f"run ({' '.join(chosen_method.overrides) or 'the config as it is'})")
-    config = dataclasses.replace(tracker_settings(weights), **{**chosen_method.settings, **settings})
-    return chosen_method.tracker(network, input_size(weights), config)
+    values = {**dataclasses.asdict(tracker_settings(weights)), **chosen_method.settings, **settings}
+    return chosen_method.tracker(network, input_size(weights), tracker_config(values, "tracker settings"))

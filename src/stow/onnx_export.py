@@ -5,7 +5,7 @@ then depth in metres for RGB-D weights, already resized to the weights' input si
 layer's predictions for those T frames out, with multi-frame attention over all of them; T is
 free. The weights' input size, network configuration and tracker settings travel in the file's
 metadata (`input_size`, `model_config`, `tracker`), so a runtime needs nothing else to cut a
-sequence into clips of `window` frames, as `Tracker` does, and read out masks and tokens.
+sequence into clips of `window` frames, as `STOWTracker` does, and read out masks and tokens.
 """
 
 from __future__ import annotations

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from scipy.optimize import linear_sum_assignment
 
 from stow.baselines import segment_frames
 from stow.config import TrackerConfig
-from stow.track.tracker import Track, check_stow_network
+from stow.track.readout import object_masks, object_scores
+from stow.track.tracker import check_stow_network
+from stow.track.tracks import Track
 
 
 def match_queries(embeddings: np.ndarray) -> np.ndarray:
@@ -58,12 +59,11 @@ class MinVIS:
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
         layer = segment_frames(self.model, images, self.input_size, depths)
         order = match_queries(layer["queries"][0].float().cpu().numpy())
-        probabilities = layer["logits"][0].float().softmax(-1)[..., 0].cpu().numpy()
+        probabilities = object_scores(layer["logits"][0]).cpu().numpy()
         scores = track_scores(probabilities, order)
         masks = [[None] * len(images) for _ in range(order.shape[1])]
         for t, image in enumerate(images):
-            frame = F.interpolate(layer["masks"][0, t][None].float(), size=image.shape[:2], mode="bilinear",
-                                  align_corners=False)[0].sigmoid().cpu().numpy() > 0.5
+            frame = object_masks(layer["masks"][0, t], image.shape[:2], self.settings.mask_threshold).cpu().numpy()
             for j, q in enumerate(order[t]):
                 if probabilities[t, q] > self.settings.delta_score and frame[q].any():
                     masks[j][t] = frame[q]

@@ -12,7 +12,8 @@ from scipy.spatial.distance import cdist
 
 from stow.baselines import segment_frames
 from stow.config import TrackerConfig
-from stow.track.tracker import Track, check_stow_network, frame_tokens
+from stow.track.tracker import check_stow_network, frame_tokens
+from stow.track.tracks import Track
 
 RULES = ("hungarian", "greedy")
 
@@ -89,7 +90,7 @@ def link(images: list[np.ndarray], detections: list[list[tuple[float, np.ndarray
 
 class SiftTracker:
     """Segment-then-track with the tracker's interface: per-frame tokens above the settings' delta_score with
-    exclusive masks, as Tracker keeps them, linked by SIFT matches."""
+    exclusive masks, as STOWTracker keeps them, linked by SIFT matches."""
 
     name = "sift"  # as results records name it
 
@@ -103,6 +104,7 @@ class SiftTracker:
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
         layer = segment_frames(self.model, images, self.input_size, depths)
         detections = [[(token.score, token.payload)
-                       for token in frame_tokens(layer, t, image.shape[:2], self.settings.delta_score)]
+                       for token in frame_tokens(layer, t, image.shape[:2], self.settings.delta_score,
+                                                 mask_threshold=self.settings.mask_threshold)]
                       for t, image in enumerate(images)]
         return link(images, detections, self.min_matches, self.rule, self.ratio)

@@ -1,18 +1,20 @@
 """Tracks of the video-query baselines (Mask2Former-video, VITA): the network runs once over the
 whole sequence and each video query is one track, so identity needs no association step. A
 track's score is its query's object probability; its mask in a frame is where the mask probability
-exceeds 0.5, or None where that is empty. Queries with no mask in any frame are left out.
+exceeds the tracker settings' mask_threshold, or None where that is empty. Queries with no mask in
+any frame are left out.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from stow.config import TrackerConfig
 from stow.model.stow import STOW
-from stow.track.tracker import Track, sequence_input
+from stow.track.readout import object_masks, object_scores
+from stow.track.tracker import sequence_input
+from stow.track.tracks import Track
 
 
 def query_tracks(scores: np.ndarray, masks: list[np.ndarray]) -> list[Track]:
@@ -26,7 +28,7 @@ def query_tracks(scores: np.ndarray, masks: list[np.ndarray]) -> list[Track]:
 
 class VideoQueryTracker:
     """The video queries of a network that has them (Mask2Former-video, VITA) as tracks; of the tracker
-    settings, none apply."""
+    settings, only mask_threshold applies."""
 
     name = "video_queries"  # as results records name it
 
@@ -39,8 +41,7 @@ class VideoQueryTracker:
     @torch.no_grad()
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:
         final = self.model(sequence_input(self.model, images, self.input_size, depths)[None])["video_layers"][-1]
-        scores = final["logits"][0].float().softmax(-1)[:, 0].cpu().numpy()
-        masks = [F.interpolate(final["masks"][0, t][None].float(), size=image.shape[:2], mode="bilinear",
-                               align_corners=False)[0].cpu().numpy() > 0.0  # logit 0 = probability 0.5
-                 for t, image in enumerate(images)]
-        return query_tracks(scores, masks)
+        scores = object_scores(final["logits"][0]).cpu().numpy()
+        frame_masks = [object_masks(final["masks"][0, t], image.shape[:2], self.settings.mask_threshold).cpu().numpy()
+                       for t, image in enumerate(images)]
+        return query_tracks(scores, frame_masks)

@@ -20,7 +20,7 @@ from stow.methods import METHODS, Method, load_tracker
 from stow.names import chosen
 from stow.pretrained import describe, shipped, weights_for_data
 from stow.robot.trial import VISIBLE_PIXELS, Trial
-from stow.track.tracker import Track
+from stow.track.tracks import Track
 
 ORACLE = "oracle"
 ALIASES = {"stow-no-mfa": "stow-single-frame"}  # the name for the ablation

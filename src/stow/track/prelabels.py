@@ -14,7 +14,7 @@ import numpy as np
 from stow.data.images import frame_stems
 from stow.data.labelme import frame_shapes, label_file_json, write_label_file
 from stow.fileio import atomic_write_text
-from stow.track.tracker import Track
+from stow.track.tracks import Track
 from stow.viz import frame_masks
 
 RECORD = "SHA256SUMS"  # in sha256sum's format: `sha256sum -c SHA256SUMS` inside labelme/ lists what changed

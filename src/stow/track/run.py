@@ -20,7 +20,7 @@ from stow.data import ytvis
 from stow.data.images import IMAGE_SUFFIXES, frame_stems, name_order, read_depth, read_rgb
 from stow.fileio import atomic_write_text, replace_folder
 from stow.track.prelabels import check_unchanged, folder_names, record_written, write_prelabels
-from stow.track.tracker import Track, Tracker
+from stow.track.tracks import Track, Tracker
 from stow.viz import frame_masks, overlay, save_png
 
 

@@ -1,5 +1,5 @@
 """From images to tracks: run the network, turn each frame's object tokens into masks and
-associate them frame by frame. `Tracker.track` takes a whole sequence; `TrackingSession.step`
+associate them frame by frame. `STOWTracker.track` takes a whole sequence; `TrackingSession.step`
 takes one snapshot at a time, for a robot that gets a new image after each placement.
 
 Multi-frame attention spans at most `window` frames (a tracker setting, stow.config.TrackerConfig):
@@ -11,28 +11,19 @@ memory is bounded and a session's cost per step stops growing, whatever the leng
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from stow.config import TrackerConfig
 from stow.data.images import network_depth, network_rgb
 from stow.model.stow import STOW, FrameFeatures
 from stow.track.associator import Associator, Token, check_thresholds
+from stow.track.readout import mask_probabilities, object_scores
+from stow.track.tracks import Track
 
 ENCODE_CHUNK = 4  # frames encoded at once: larger batches leave the cache and gain nothing (docs/benchmarks.md)
-
-
-@dataclass
-class Track:
-    """One object through a sequence: its id (1, 2, ... in order of first appearance), its score
-    (mean existence score over the frames it was seen in) and one mask or None per frame."""
-
-    id: int
-    score: float
-    masks: list = field(default_factory=list)
 
 
 @dataclass
@@ -82,22 +73,21 @@ def check_stow_network(model) -> None:
 
 
 def frame_tokens(layer: dict, t: int, image_size: tuple[int, int], delta_score: float,
-                 frame: int | None = None) -> list[Token]:
+                 frame: int | None = None, mask_threshold: float = TrackerConfig.mask_threshold) -> list[Token]:
     """Tokens of frame t of a decoded clip above delta_score, each carrying its mask at the original
     image size; `frame` is their frame number in the whole sequence (default t).
 
     Masks are made exclusive as in Mask2Former's instance inference: each pixel goes to the token
-    with the highest score x mask probability, if that probability exceeds 0.5; a token that keeps
+    with the highest score x mask probability, if that probability exceeds mask_threshold; a token that keeps
     less than half of its own mask was a duplicate and is dropped. Only the kept tokens' masks are
     resized, and all of them are made exclusive and counted at once.
     """
-    scores = layer["logits"][0, t].softmax(-1)[:, 0]
+    scores = object_scores(layer["logits"][0, t])
     keep = torch.nonzero(scores > delta_score).flatten()
     if keep.numel() == 0:
         return []
-    probs = F.interpolate(layer["masks"][0, t, keep][None].float(), size=image_size, mode="bilinear",
-                          align_corners=False)[0].sigmoid_()
-    own = probs > 0.5
+    probs = mask_probabilities(layer["masks"][0, t, keep], image_size)
+    own = probs > mask_threshold
     winner = first_argmax(probs.mul_(scores[keep, None, None]))
     exclusive = own & (winner == torch.arange(len(keep), device=winner.device)[:, None, None])
     own_area, exclusive_area = own.count_nonzero((1, 2)).tolist(), exclusive.count_nonzero((1, 2)).tolist()
@@ -130,8 +120,9 @@ def clips(length: int, window: int) -> list[tuple[int, int, int]]:
             for start in range(0, length, window)]
 
 
-class Tracker:
-    """Segment and track a whole sequence, in clips of at most `settings.window` frames."""
+class STOWTracker:
+    """STOW's tracker (a stow.track.tracks.Tracker): segment and track a whole sequence, in clips of at
+    most `settings.window` frames, associating each frame's object tokens."""
 
     name = "stow"  # the tracking rule, as results records name it
 
@@ -149,7 +140,8 @@ class Tracker:
         settings = self.settings
         associator = Associator(settings.delta_score, settings.delta_match, settings.similarity)
         for t, (final, index) in enumerate(self.decoded_frames(images, depths)):
-            associator.step(frame_tokens(final, index, images[t].shape[:2], settings.delta_score, frame=t))
+            associator.step(frame_tokens(final, index, images[t].shape[:2], settings.delta_score, t,
+                                         settings.mask_threshold))
         return associated_tracks(associator, len(images))
 
     @torch.no_grad()
@@ -191,7 +183,7 @@ class TrackingSession:
         settings = settings or TrackerConfig()
         check_stow_network(model)
         check_window(settings.window)
-        self.model, self.input_size, self.delta_score = model.eval(), input_size, settings.delta_score
+        self.model, self.input_size, self.settings = model.eval(), input_size, settings
         self.associator = Associator(settings.delta_score, settings.delta_match, settings.similarity)
         self.features: deque[FrameFeatures] = deque(maxlen=settings.window)
         self.frames_seen = 0
@@ -207,7 +199,8 @@ class TrackingSession:
         frame = sequence_input(self.model, [image], self.input_size, None if depth is None else [depth])
         self.features.append(self.model.encode(frame))
         final = self.model.decode(list(self.features), final_only=True)["layers"][-1]
-        tokens = frame_tokens(final, len(self.features) - 1, image.shape[:2], self.delta_score, frame=self.frames_seen)
+        tokens = frame_tokens(final, len(self.features) - 1, image.shape[:2], self.settings.delta_score,
+                              self.frames_seen, self.settings.mask_threshold)
         self.frames_seen += 1
         ids = self.associator.step(tokens)
         seen = [SeenObject(id=i, score=tok.score, mask=tok.payload) for i, tok in zip(ids, tokens)]

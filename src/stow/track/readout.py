@@ -1,0 +1,25 @@
+"""Reading out a decoder layer, the same way for every tracker: each query's existence score from its
+logits (softmax over object and no-object), and its mask at the image's own size from its mask logits
+(bilinear resizing, then the sigmoid), in which a pixel belongs to the object where that probability
+exceeds the tracker settings' mask_threshold."""
+
+from __future__ import annotations
+
+import torch.nn.functional as F
+from torch import Tensor
+
+
+def object_scores(logits: Tensor) -> Tensor:
+    """logits [..., 2] (index 0 = object) -> [...] the probability that each query is an object."""
+    return logits.float().softmax(-1)[..., 0]
+
+
+def mask_probabilities(mask_logits: Tensor, image_size: tuple[int, int]) -> Tensor:
+    """mask_logits [Q, h, w] -> [Q, H, W] mask probabilities at image_size (H, W)."""
+    return F.interpolate(mask_logits[None].float(), size=image_size, mode="bilinear", align_corners=False)[0].sigmoid_()
+
+
+def object_masks(mask_logits: Tensor, image_size: tuple[int, int], threshold: float) -> Tensor:
+    """mask_logits [Q, h, w] -> [Q, H, W] bool masks at image_size (H, W): probability above `threshold`."""
+    return mask_probabilities(mask_logits, image_size) > threshold
+
