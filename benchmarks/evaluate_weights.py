@@ -26,9 +26,9 @@ def main() -> None:
     parser.add_argument("--weights", type=Path, required=True)
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--sheet", type=Path, help="draw the first video's tracks here")
-    parser.add_argument("--similarity", choices=["max", "latest"], default="max")
+    parser.add_argument("--similarity", choices=["max", "latest"], help="default: the weights' tracker setting")
     args = parser.parse_args()
-    tracker = load_tracker(args.weights, similarity=args.similarity)
+    tracker = load_tracker(args.weights, **({"similarity": args.similarity} if args.similarity else {}))
     gt = ytvis.load(args.data / "annotations.json")
     results, seconds = [], []
     for k, video in enumerate(gt["videos"]):
@@ -39,7 +39,7 @@ def main() -> None:
         results += results_entries(tracks, video["id"])
         if k == 0 and args.sheet:
             save_png(args.sheet, tracks_sheet(images, tracks))
-    print(f"# {args.weights} on {args.data}: {len(gt['videos'])} videos, similarity={args.similarity}")
+    print(f"# {args.weights} on {args.data}: {len(gt['videos'])} videos, similarity={tracker.settings.similarity}")
     print(f"# tracking: median {statistics.median(seconds):.2f} s per {gt['videos'][0]['length']}-frame sequence")
     print(format_table(evaluate(gt, results)))
 

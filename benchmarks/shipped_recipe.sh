@@ -12,6 +12,10 @@
 # starts from that file (train.init_weights) and trains the iterations left of the recipe, with
 # the learning-rate drop at the same total iteration; only the optimiser's moments start afresh.
 #
+# To start a run from another run's weights instead of ImageNet (the shelf from the tabletop file,
+# RGB-D from its RGB sibling: the depth channel's first-layer weights start at zero), set
+# STOW_INIT=FILE: the whole recipe is trained from there, in $runs/shipped/SCENE-MOD-init-NAME.
+#
 # Environment: STOW_DATA (default ~/stow-data), STOW_RUNS (default ~/stow-runs), STOW_WORKERS
 # (generation processes, default 2), STOW_ITERATIONS (default 20000 tabletop, 12000 shelf),
 # STOW_THREADS (torch threads for training, default 1: one core trains, the other stays free for
@@ -36,6 +40,11 @@ stow generate --scene "$scene" --split train --sequences 1000 --frames $frames -
 
 run=$runs/shipped/$scene-$modality
 start=(train.iterations="$iterations" train.lr_steps="[$((iterations * 9 / 10))]")
+[ -z "${STOW_CONTINUE:-}" ] || [ -z "${STOW_INIT:-}" ] || { echo "set STOW_CONTINUE or STOW_INIT, not both" >&2; exit 2; }
+if [ -n "${STOW_INIT:-}" ]; then
+  run=$run-init-$(basename "$STOW_INIT" .safetensors)
+  start+=(train.init_weights="$(realpath "$STOW_INIT")")
+fi
 if [ -n "${STOW_CONTINUE:-}" ]; then
   done=$(python -c "import sys; from stow.weights import read_metadata; m = read_metadata(sys.argv[1]); \
 print(m.get('trained_iterations', m.get('iteration', 0)))" "$STOW_CONTINUE")
