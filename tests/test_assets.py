@@ -15,7 +15,7 @@ from stow.data import ytvis
 from stow.sim.assets import PROCEDURAL_POOL_SIZE, object_pool
 from stow.sim.generate import GenerateConfig, generate
 from stow.sim.physics import Physics
-from stow.sim.world import build_model, sample_room
+from stow.sim.world import compile_world, sample_room
 
 
 def test_pools_are_disjoint():
@@ -75,5 +75,5 @@ def test_scanned_objects_render_at_their_real_size(tmp_path):
         warnings.simplefilter("ignore")
         milk = [a for a in object_pool("test", ("hope",)) if a.asset_id == "hope-yellow_milk"]
     rng = np.random.default_rng(0)
-    physics = Physics(build_model(sample_room("tabletop", rng), milk, rng, 64, 48))
+    physics = Physics(compile_world(sample_room("tabletop", rng), milk, rng, 64, 48))
     assert 0.17 < 2 * physics.half_extents[0].max() < 0.21  # a 19 cm milk carton, not 19 m

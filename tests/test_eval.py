@@ -11,7 +11,7 @@ import pytest
 
 from stow.cli import main
 from stow.data import ytvis
-from stow.eval import evaluate
+from stow.eval.evaluate import evaluate
 from stow.eval.vis_ap import sequence_ious, video_ap
 
 FIXTURE = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "ytvis-eval"

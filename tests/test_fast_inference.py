@@ -29,14 +29,14 @@ def test_gather_sampler_matches_grid_sample_inside_and_outside_the_maps():
     assert torch.allclose(ms_deform_attn_gather(value, shapes, starts, locations, weights), expected, atol=1e-5)
 
 
-def plain_tokens(layer: dict, t: int, image_size: tuple[int, int], delta_score: float) -> list[Token]:
+def plain_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score: float) -> list[Token]:
     """Mask2Former's instance inference token by token: each pixel to the kept token with the highest
     score x mask probability above 0.5; a token keeping less than half of its mask is dropped."""
     scores = layer["logits"][0, t].softmax(-1)[:, 0]
     keep = torch.nonzero(scores > delta_score).flatten()
     if keep.numel() == 0:
         return []
-    probs = F.interpolate(layer["masks"][0, t, keep][None], size=image_size, mode="bilinear",
+    probs = F.interpolate(layer["masks"][0, t, keep][None], size=frame_shape, mode="bilinear",
                           align_corners=False)[0].sigmoid()
     winner = (probs * scores[keep, None, None]).argmax(0)
     tokens = []

@@ -201,7 +201,7 @@ def test_encode_decode_equals_forward():
 def test_attention_mask_blocks_outside_previous_mask_but_never_everything():
     logits = torch.full((1, 2, 4, 4), -5.0)
     logits[0, 0, :2, :2] = 5.0  # query 0 covers the top-left quarter; query 1 covers nothing
-    mask = attention_mask(logits, (2, 2), nheads=3)
+    mask = attention_mask(logits[:, None], (2, 2), nheads=3)
     assert mask.shape == (3, 2, 4)
     assert mask[:, 0].tolist() == [[False, True, True, True]] * 3
     assert not mask[:, 1].any()

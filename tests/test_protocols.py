@@ -15,7 +15,7 @@ from stow.sim.generate import SHELF_KIND_WEIGHT, GenerateConfig, generate
 from stow.sim.physics import Physics, matrix_from_quat
 from stow.sim.protocols import MAX_PENETRATION, EventRates, ShelfBin, Tabletop, place_occluder
 from stow.sim.render import Camera
-from stow.sim.world import build_model, sample_room
+from stow.sim.world import compile_world, sample_room
 
 
 def _world(scene, count, seed, split="train"):
@@ -25,7 +25,7 @@ def _world(scene, count, seed, split="train"):
     pool = object_pool(split)
     weights = np.array([SHELF_KIND_WEIGHT[a.kind] if scene == "shelf" else 1.0 for a in pool])
     chosen = [pool[k] for k in rng.choice(len(pool), size=count, replace=False, p=weights / weights.sum())]
-    return Physics(build_model(room, chosen, rng, 64, 48)), room, chosen, rng
+    return Physics(compile_world(room, chosen, rng, 64, 48)), room, chosen, rng
 
 
 def test_tabletop_schedule_adds_ten_then_shuffles(tmp_path):

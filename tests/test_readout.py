@@ -16,7 +16,7 @@ from stow.track.readout import mask_probabilities, object_masks, object_scores
 from stow.weights import save_weights
 
 
-def test_scores_are_object_probabilities_and_masks_are_cut_in_probability_at_image_size():
+def test_scores_are_object_probabilities_and_masks_are_cut_in_probability_at_the_frame_shape():
     logits = torch.tensor([[2.0, 0.0], [0.0, 0.0], [-1.0, 3.0]])
     expected = torch.tensor([float(1 / (1 + np.exp(-2.0))), 0.5, float(1 / (1 + np.exp(4.0)))])
     assert torch.allclose(object_scores(logits), expected)

@@ -16,7 +16,7 @@ from stow.data import ytvis
 from stow.data.images import read_rgb
 from stow.model import VITA, Mask2FormerVideo
 from stow.methods import build_network, load_network, load_tracker, train
-from stow.model.mask2former_video import clip_attention_mask
+from stow.model.decoder import attention_mask
 from stow.track.tracker import STOWTracker
 from stow.train.video_losses import VideoCriterion, clip_targets
 
@@ -53,7 +53,7 @@ def test_video_queries_span_the_clip_and_its_frames_see_each_other(architecture)
 def test_clip_attention_keys_run_frame_by_frame_then_row_by_row():
     logits = torch.full((1, 2, 2, 2, 3), -10.0)  # B, T, Q, h, w
     logits[0, 1, 0, 0, 2] = 10.0  # query 0 sees frame 1, row 0, column 2 only
-    blocked = clip_attention_mask(logits, (2, 3), nheads=2)
+    blocked = attention_mask(logits, (2, 3), nheads=2)
     assert blocked.shape == (2, 2, 12)  # B * heads, Q, T * h * w
     assert (~blocked[:, 0]).nonzero()[:, 1].tolist() == [1 * 6 + 0 * 3 + 2] * 2
     assert not blocked[:, 1].any()  # query 1's mask is empty everywhere: it sees the whole clip

@@ -1,5 +1,2 @@
-"""Evaluation of YouTube-VIS results: video AP (the paper's metric), image AP and tracking metrics."""
-
-from stow.eval.evaluate import evaluate, format_table
-
-__all__ = ["evaluate", "format_table"]
+"""Evaluation of YouTube-VIS results: video AP (the paper's metric), image AP and tracking metrics;
+stow.eval.evaluate scores a results file with all of them."""

@@ -11,12 +11,14 @@ from stow.model.heads import PredictionHeads
 from stow.model.pixel_decoder import FeedForward, sine_positions
 
 
-def attention_mask(mask_logits: Tensor, size: tuple[int, int], nheads: int) -> Tensor:
-    """Masked attention: each query sees only where its previous mask has sigmoid >= 0.5; a query
-    whose mask is empty at this level sees everywhere, rather than nothing.
-    mask_logits [N, Q, h, w] -> bool [N * nheads, Q, H*W], True = blocked."""
-    resized = F.interpolate(mask_logits.detach(), size=size, mode="bilinear", align_corners=False)
-    blocked = (resized.sigmoid() < 0.5).flatten(2)
+def attention_mask(mask_logits: Tensor, shape: tuple[int, int], nheads: int) -> Tensor:
+    """Masked attention: each query sees only where its previous mask, resized to the level's shape
+    (h, w), has sigmoid >= 0.5 in some frame of its clip; a query whose mask is empty everywhere sees
+    everywhere, rather than nothing. mask_logits [N, T, Q, h', w']: N clips of T frames (STOW's
+    queries belong to one frame each: T = 1; Mask2Former-video's to a whole clip) -> bool
+    [N * nheads, Q, T*h*w], the keys frame by frame, then row by row; True = blocked."""
+    resized = F.interpolate(mask_logits.detach().flatten(0, 1), size=shape, mode="bilinear", align_corners=False)
+    blocked = (resized.sigmoid() < 0.5).reshape(mask_logits.shape[:3] + resized.shape[-2:]).transpose(1, 2).flatten(2)
     blocked = blocked & ~blocked.all(-1, keepdim=True)  # not an in-place index: ONNX Runtime has no boolean Where
     return blocked.repeat_interleave(nheads, dim=0)
 
@@ -65,14 +67,15 @@ class DecoderBlock(nn.Module):
 
 
 def level_memories(multi_scale: list[Tensor], level_embed: nn.Embedding) -> tuple[list, list, list]:
-    """Per level: keys [N, h*w, C] (with the level embedding), their sine positions [1, h*w, C] and (h, w)."""
-    memories, positions, sizes = [], [], []
+    """Per level: keys [N, h*w, C] (with the level embedding), their sine positions [1, h*w, C] and
+    the level's shape (h, w)."""
+    memories, positions, shapes = [], [], []
     for i, m in enumerate(multi_scale):
         h, w = m.shape[-2:]
         memories.append(m.flatten(2).transpose(1, 2) + level_embed.weight[i])
         positions.append(sine_positions(h, w, m.shape[1], m.device, m.dtype).flatten(1).T[None])
-        sizes.append((h, w))
-    return memories, positions, sizes
+        shapes.append((h, w))
+    return memories, positions, shapes
 
 
 class QueryDecoder(nn.Module):
@@ -100,17 +103,17 @@ class QueryDecoder(nn.Module):
         pixel embeddings to each level once and computes the masks there, instead of at stride 4
         for every query and block (the same logits up to float rounding)."""
         n = mask_features.shape[0]
-        memories, positions, sizes = level_memories(multi_scale, self.level_embed)
+        memories, positions, shapes = level_memories(multi_scale, self.level_embed)
         query_pos = self.query_pos.weight[None].expand(n, -1, -1)
         x = self.query_feat.weight[None].expand(n, -1, -1)
         if final_only:
-            level_pixels = [F.interpolate(mask_features, size=size, mode="bilinear", align_corners=False)
-                            for size in sizes]
+            level_pixels = [F.interpolate(mask_features, size=shape, mode="bilinear", align_corners=False)
+                            for shape in shapes]
         predictions = [] if final_only and self.blocks else [self.heads(x, mask_features)]
         for i, block in enumerate(self.blocks):
             level = i % len(memories)
             masks = self.heads.mask_logits(x, level_pixels[level]) if final_only else predictions[-1]["masks"]
-            mask = attention_mask(masks, sizes[level], self.nheads)
+            mask = attention_mask(masks[:, None], shapes[level], self.nheads)
             x = block(x, query_pos, memories[level], positions[level], mask, batch, frames)
             if not final_only or i == len(self.blocks) - 1:
                 predictions.append(self.heads(x, mask_features))

@@ -11,10 +11,9 @@ Frames carry no temporal position, so a network trained on T-frame clips runs on
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
-from stow.model.decoder import DecoderBlock, level_memories
+from stow.model.decoder import DecoderBlock, attention_mask, level_memories
 from stow.model.heads import mlp
 from stow.model.stow import FrameFeatures, SegmentationNetwork
 
@@ -36,16 +35,6 @@ class VideoHeads(nn.Module):
         return {"logits": self.existence(x), "masks": masks, "queries": x}
 
 
-def clip_attention_mask(mask_logits: Tensor, size: tuple[int, int], nheads: int) -> Tensor:
-    """Masked attention over a clip: mask_logits [B, T, Q, h, w] -> bool [B * nheads, Q, T*H*W],
-    True = blocked; a query whose mask is empty in every frame sees the whole clip."""
-    b, t, q = mask_logits.shape[:3]
-    resized = F.interpolate(mask_logits.detach().flatten(0, 1), size=size, mode="bilinear", align_corners=False)
-    blocked = (resized.sigmoid() < 0.5).unflatten(0, (b, t)).transpose(1, 2).flatten(2)
-    blocked[blocked.all(-1)] = False
-    return blocked.repeat_interleave(nheads, dim=0)
-
-
 class Mask2FormerVideo(SegmentationNetwork):
     def __init__(self, cfg=None, num_levels: int = 3):
         super().__init__(cfg)
@@ -58,7 +47,7 @@ class Mask2FormerVideo(SegmentationNetwork):
         self.heads = VideoHeads(dim, cfg.mask_dim)
 
     def decode(self, features: FrameFeatures, batch: int, frames: int) -> dict[str, list[dict[str, Tensor]]]:
-        frame_memories, frame_positions, sizes = level_memories(list(features.multi_scale), self.level_embed)
+        frame_memories, frame_positions, shapes = level_memories(list(features.multi_scale), self.level_embed)
         memories = [m.reshape(batch, -1, m.shape[-1]) for m in frame_memories]  # the clip's frames one after another
         positions = [p.repeat(1, frames, 1) for p in frame_positions]
         pixels = features.mask_features.unflatten(0, (batch, frames))
@@ -67,7 +56,7 @@ class Mask2FormerVideo(SegmentationNetwork):
         predictions = [self.heads(x, pixels)]
         for i, block in enumerate(self.blocks):
             level = i % len(memories)
-            mask = clip_attention_mask(predictions[-1]["masks"], sizes[level], self.cfg.nheads)
+            mask = attention_mask(predictions[-1]["masks"], shapes[level], self.cfg.nheads)
             x = block(x, query_pos, memories[level], positions[level], mask, batch, frames)
             predictions.append(self.heads(x, pixels))
         return {"video_layers": predictions}

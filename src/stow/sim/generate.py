@@ -38,7 +38,7 @@ from stow.sim.look import LOOKS, sample_appearance
 from stow.sim.physics import Physics
 from stow.sim.protocols import EventRates, SettleError, ShelfBin, Tabletop
 from stow.sim.render import Camera
-from stow.sim.world import build_model, camera_frame, sample_room
+from stow.sim.world import camera_frame, compile_world, sample_room
 
 SCENES = ("tabletop", "shelf")
 FORMAT = "stow-ytvis/1"
@@ -161,7 +161,7 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
     weights = np.array([SHELF_KIND_WEIGHT.get(a.kind, 1.0) if cfg.scene == "shelf" else 1.0 for a in pool])
     picks = rng.choice(len(pool), size=min(wanted, len(pool)), replace=False, p=weights / weights.sum())
     chosen = [pool[k] for k in picks]
-    physics = Physics(build_model(room, chosen, rng, cfg.width, cfg.height, appearance))
+    physics = Physics(compile_world(room, chosen, rng, cfg.width, cfg.height, appearance))
     if cfg.scene == "tabletop":
         protocol = Tabletop(physics, room, [a.kind for a in chosen], rng, cfg.rates)
     else:

@@ -233,7 +233,7 @@ def _occluder_xml(rng: np.random.Generator, assets: dict[str, bytes], appearance
     )
 
 
-def build_model(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, width: int, height: int,
+def compile_world(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, width: int, height: int,
                 appearance: Appearance | None = None) -> mujoco.MjModel:
     """Compile the sequence's world: room, occluder, and one parked body per object in `pool`;
     its offscreen buffer holds both the `width` x `height` renders and the coarse visibility ones.
@@ -243,14 +243,14 @@ def build_model(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, w
 
 def world_spec(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, width: int, height: int,
                appearance: Appearance | None = None) -> mujoco.MjSpec:
-    """build_model's world, not yet compiled, for a caller that adds to it (stow.robot adds a suction cup)."""
+    """compile_world's world before compiling, for a caller that adds to it (stow.robot adds a suction cup)."""
     xml, assets = world_xml(room, pool, rng, width, height, appearance)
     return mujoco.MjSpec.from_string(xml, assets=assets)
 
 
 def world_xml(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, width: int, height: int,
               appearance: Appearance | None = None) -> tuple[str, dict[str, bytes]]:
-    """The MJCF text of build_model's world and the files (textures, meshes) it names."""
+    """The MJCF text of compile_world's world and the files (textures, meshes) it names."""
     assets: dict[str, bytes] = {}
     buffer = f'offwidth="{max(width, 128)}" offheight="{max(height, visibility_height(width, height), 128)}"'
     room_assets, room_body = _room_xml(room, np.random.default_rng(room.surface_seed), assets, appearance)

@@ -1,7 +1,7 @@
 """Reading out a decoder layer, the same way for every tracker: each query's existence score from its
-logits (softmax over object and no-object), and its mask at the image's own size from its mask logits
-(bilinear resizing, then the sigmoid), in which a pixel belongs to the object where that probability
-exceeds the tracker settings' mask_threshold."""
+logits (softmax over object and no-object), and its mask at the frame's own shape from its mask
+logits (bilinear resizing, then the sigmoid), in which a pixel belongs to the object where that
+probability exceeds the tracker settings' mask_threshold."""
 
 from __future__ import annotations
 
@@ -14,12 +14,13 @@ def object_scores(logits: Tensor) -> Tensor:
     return logits.float().softmax(-1)[..., 0]
 
 
-def mask_probabilities(mask_logits: Tensor, image_size: tuple[int, int]) -> Tensor:
-    """mask_logits [Q, h, w] -> [Q, H, W] mask probabilities at image_size (H, W)."""
-    return F.interpolate(mask_logits[None].float(), size=image_size, mode="bilinear", align_corners=False)[0].sigmoid_()
+def mask_probabilities(mask_logits: Tensor, frame_shape: tuple[int, int]) -> Tensor:
+    """mask_logits [Q, h, w] -> [Q, H, W] mask probabilities at the frame's shape (H, W)."""
+    resized = F.interpolate(mask_logits[None].float(), size=frame_shape, mode="bilinear", align_corners=False)
+    return resized[0].sigmoid_()
 
 
-def object_masks(mask_logits: Tensor, image_size: tuple[int, int], threshold: float) -> Tensor:
-    """mask_logits [Q, h, w] -> [Q, H, W] bool masks at image_size (H, W): probability above `threshold`."""
-    return mask_probabilities(mask_logits, image_size) > threshold
+def object_masks(mask_logits: Tensor, frame_shape: tuple[int, int], threshold: float) -> Tensor:
+    """mask_logits [Q, h, w] -> [Q, H, W] bool masks at the frame's shape (H, W): probability above `threshold`."""
+    return mask_probabilities(mask_logits, frame_shape) > threshold
 

@@ -72,10 +72,10 @@ def check_stow_network(model) -> None:
                          "with their own method (stow track picks it when --method is left out)")
 
 
-def frame_tokens(layer: dict, t: int, image_size: tuple[int, int], delta_score: float,
+def frame_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score: float,
                  frame: int | None = None, mask_threshold: float = TrackerConfig.mask_threshold) -> list[Token]:
-    """Tokens of frame t of a decoded clip above delta_score, each carrying its mask at the original
-    image size; `frame` is their frame number in the whole sequence (default t).
+    """Tokens of frame t of a decoded clip above delta_score, each carrying its mask at the frame's
+    own shape (H, W); `frame` is their frame number in the whole sequence (default t).
 
     Masks are made exclusive as in Mask2Former's instance inference: each pixel goes to the token
     with the highest score x mask probability, if that probability exceeds mask_threshold; a token that keeps
@@ -86,7 +86,7 @@ def frame_tokens(layer: dict, t: int, image_size: tuple[int, int], delta_score: 
     keep = torch.nonzero(scores > delta_score).flatten()
     if keep.numel() == 0:
         return []
-    probs = mask_probabilities(layer["masks"][0, t, keep], image_size)
+    probs = mask_probabilities(layer["masks"][0, t, keep], frame_shape)
     own = probs > mask_threshold
     winner = first_argmax(probs.mul_(scores[keep, None, None]))
     exclusive = own & (winner == torch.arange(len(keep), device=winner.device)[:, None, None])
@@ -187,15 +187,15 @@ class TrackingSession:
         self.associator = Associator(settings.delta_score, settings.delta_match, settings.similarity)
         self.features: deque[FrameFeatures] = deque(maxlen=settings.window)
         self.frames_seen = 0
-        self.frame_size: tuple[int, int] | None = None  # (h, w) of the first frame: a track's masks share one size
+        self.frame_shape: tuple[int, int] | None = None  # (h, w) of the first frame: a track's masks share one shape
 
     @torch.no_grad()
     def step(self, image: np.ndarray, depth: np.ndarray | None = None) -> list[SeenObject]:
-        self.frame_size = self.frame_size or image.shape[:2]
+        self.frame_shape = self.frame_shape or image.shape[:2]
         for name, array in (("frame", image), ("depth image", depth)):
-            if array is not None and array.shape[:2] != self.frame_size:
+            if array is not None and array.shape[:2] != self.frame_shape:
                 raise ValueError(f"this {name} is {array.shape[1]}x{array.shape[0]} but the session's first frame is "
-                                 f"{self.frame_size[1]}x{self.frame_size[0]}; every frame of a sequence must have one size")
+                                 f"{self.frame_shape[1]}x{self.frame_shape[0]}; every frame of a sequence must have one size")
         frame = sequence_input(self.model, [image], self.input_size, None if depth is None else [depth])
         self.features.append(self.model.encode(frame))
         final = self.model.decode(list(self.features), final_only=True)["layers"][-1]
