@@ -24,6 +24,7 @@ from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from stow.data import ytvis
+from stow.eval.inputs import load_inputs
 from stow.eval.vis_ap import ap_figures, match_tracks
 from stow.fileio import atomic_write
 from stow.track.associator import Associator
@@ -51,12 +52,13 @@ def sweep(weights: Path, data: Path, scores: list[float], matches: list[float]) 
         videos.append((video["id"], [im.shape[:2] for im in images], list(tracker.decoded_frames(images, depths))))
     figures = {}
     for delta_score in tqdm(scores, desc="delta_score"):
-        tokens = {vid: [frame_tokens(final, t, shape, delta_score, frame=k) for k, ((final, t), shape)
+        tokens = {vid: [frame_tokens(final, t, shape, delta_score, k, tracker.settings.mask_threshold)
+                        for k, ((final, t), shape)
                         in enumerate(zip(frames, shapes))] for vid, shapes, frames in videos}
         for delta_match in matches:
             results = [entry for vid, shapes, _ in videos for entry in results_entries(
                 associate(tokens[vid], delta_score, delta_match, tracker.settings.similarity), vid)]
-            figures[delta_score, delta_match] = ap_figures(match_tracks(gt, results))
+            figures[delta_score, delta_match] = ap_figures(match_tracks(load_inputs(gt, results)))
     return figures
 
 

@@ -16,6 +16,7 @@ from stow.cli import main
 from stow.config import load_config
 from stow.data import ytvis
 from stow.eval.evaluate import evaluate
+from stow.eval.inputs import load_inputs
 from stow.eval.vis_ap import match_tracks, precision_recall_curve, video_ap
 
 TINY = ["model.pretrained=false", "model.hidden_dim=32", "model.num_queries=6", "model.nheads=2",
@@ -87,7 +88,7 @@ def test_the_area_under_the_precision_recall_curve_is_the_ap(tabletop_dir):
         kept = set(rng.choice(present, size=int(rng.integers(1, len(present) + 1)), replace=False).tolist())
         results.append({"video_id": a["video_id"], "category_id": 1, "score": float(rng.random()),
                         "segmentations": [m if t in kept else None for t, m in enumerate(a["segmentations"])]})
-    curve = precision_recall_curve(match_tracks(gt, results))
+    curve = precision_recall_curve(match_tracks(load_inputs(gt, results)))
     figures = video_ap(gt, results)
     assert 0 < figures["AP"] < figures["AP50"] <= 1
     assert np.mean(curve["AP50"]) == pytest.approx(figures["AP50"])

@@ -12,6 +12,7 @@ import pytest
 from stow.cli import main
 from stow.data import ytvis
 from stow.eval.evaluate import evaluate
+from stow.eval.inputs import mask_of
 from stow.eval.vis_ap import sequence_ious, video_ap
 
 FIXTURE = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "ytvis-eval"
@@ -33,6 +34,11 @@ def _dataset(tracks: list[list], shape=SHAPE) -> dict:
                          "areas": [ytvis.mask_area_and_box(s)[0] if s else None for s in segs]}
                         for i, segs in enumerate(tracks)],
     }
+
+
+def _masks(*tracks: list) -> list[list]:
+    """Tracks of RLEs (or None) as the evaluator holds them, for sequence_ious."""
+    return [[mask_of(rle) for rle in track] for track in tracks]
 
 
 def _results(tracks: list[list], scores=None) -> list[dict]:
@@ -72,7 +78,7 @@ def test_tracking_metrics_drop_predictions_below_the_score_threshold():
 def test_identity_swap_costs_video_ap_and_association_not_image_ap():
     swapped = [A[:2] + B[2:], B[:2] + A[2:]]
     # each predicted track covers half of a ground-truth track: IoU = 2 / (2 + 2 * 2) = 1/3 < 0.5, no match
-    assert np.allclose(sequence_ious(swapped, [A, B], SHAPE), [[1 / 3, 1 / 3], [1 / 3, 1 / 3]])
+    assert np.allclose(sequence_ious(_masks(*swapped), _masks(A, B), SHAPE), [[1 / 3, 1 / 3], [1 / 3, 1 / 3]])
     metrics = evaluate(_dataset([A, B]), _results(swapped))
     assert metrics["video"]["AP"] == 0.0
     assert metrics["image"]["AP"] == 1.0
@@ -89,7 +95,7 @@ def test_a_frame_with_only_the_prediction_counts_in_the_union():
     extra = np.zeros(SHAPE, bool)
     extra[30:36, 40:50] = True  # 60 pixels where the ground truth is absent
     predicted = truth[:2] + [ytvis.encode_mask(extra)]
-    assert sequence_ious([predicted], [truth], SHAPE)[0, 0] == pytest.approx(200 / 260)
+    assert sequence_ious(_masks(predicted), _masks(truth), SHAPE)[0, 0] == pytest.approx(200 / 260)
     # IoU 0.77 matches at thresholds 0.50..0.75 (6 of 10), and there AP is 1
     assert video_ap(_dataset([truth]), _results([predicted]))["AP"] == pytest.approx(0.6)
 

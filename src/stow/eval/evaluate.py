@@ -2,32 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
-from stow.data import ytvis
 from stow.eval.image_ap import image_ap
+from stow.eval.inputs import load_inputs
 from stow.eval.tracking import DEFAULT_SCORE_THRESHOLD, tracking_metrics
-from stow.eval.vis_ap import ap_figures, check_inputs, match_tracks, precision_recall_curve
-
-
-def _load(source, kind: str, expected: type):
-    """A file path is read here so that a missing or malformed file is reported by name."""
-    if not isinstance(source, (str, Path)):
-        data, name = source, kind
-    else:
-        if Path(source).is_dir():
-            raise ValueError(f"the {kind} file {source} is a folder; give the JSON file in it (e.g. annotations.json)")
-        if not Path(source).is_file():
-            raise FileNotFoundError(f"the {kind} file {source} does not exist")
-        try:
-            data, name = ytvis.load(Path(source)), f"the {kind} file {source}"
-        except json.JSONDecodeError as e:
-            raise ValueError(f"the {kind} file {source} is not valid JSON ({e})") from None
-    if not isinstance(data, expected):
-        raise ValueError(f"{name} must be a JSON {'list' if expected is list else 'object'}")
-    return data
+from stow.eval.vis_ap import ap_figures, match_tracks, precision_recall_curve
 
 
 def evaluate(gt, results, score_threshold: float = DEFAULT_SCORE_THRESHOLD, with_curve: bool = False) -> dict:
@@ -37,13 +17,10 @@ def evaluate(gt, results, score_threshold: float = DEFAULT_SCORE_THRESHOLD, with
     video precision-recall curve (vis_ap.precision_recall_curve) from the same matching."""
     if not math.isfinite(score_threshold):
         raise ValueError(f"the score threshold must be a finite number, not {score_threshold}")
-    gt_file, results_file = (source if isinstance(source, (str, Path)) else None for source in (gt, results))
-    gt = _load(gt, "ground-truth", dict)
-    results = _load(results, "results", list)
-    check_inputs(gt, results, gt_file, results_file)  # here, to name the files; each figure checks again for its own callers
-    matched = match_tracks(gt, results)
-    metrics = {"video": ap_figures(matched), "image": image_ap(gt, results),
-               "tracking": tracking_metrics(gt, results, score_threshold)}
+    inputs = load_inputs(gt, results)  # read, checked and every mask converted once, for all three
+    matched = match_tracks(inputs)
+    metrics = {"video": ap_figures(matched), "image": image_ap(inputs),
+               "tracking": tracking_metrics(inputs, score_threshold)}
     if with_curve:
         metrics["curve"] = precision_recall_curve(matched)
     return metrics

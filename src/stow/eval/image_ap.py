@@ -13,22 +13,21 @@ import io
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from stow.data import ytvis
-from stow.eval.vis_ap import check_inputs
+from stow.eval.inputs import Inputs, ScoredTrack
 
 
-def _frame_annotations(tracks: list[dict], image_ids: dict, with_score: bool) -> list[dict]:
+def _frame_annotations(tracks: list[ScoredTrack], image_ids: dict, with_score: bool) -> list[dict]:
     """One COCO annotation per (track, frame where it appears), ids from 1 as COCOeval needs."""
     out = []
     for track in tracks:
-        for t, rle in enumerate(track["segmentations"]):
-            if rle is None:
+        entry = track.entry
+        for t, mask in enumerate(track.masks):
+            if mask is None:
                 continue
-            area, box = ytvis.mask_area_and_box(rle)
-            ann = {"id": len(out) + 1, "image_id": image_ids[track["video_id"], t], "category_id": track["category_id"],
-                   "segmentation": ytvis.coco_rle(rle), "area": float(area), "bbox": box, "iscrowd": 0}
+            ann = {"id": len(out) + 1, "image_id": image_ids[entry["video_id"], t], "category_id": entry["category_id"],
+                   "segmentation": mask.rle, "area": float(mask.area), "bbox": mask.box, "iscrowd": 0}
             if with_score:
-                ann["score"] = float(track["score"])
+                ann["score"] = float(entry["score"])
             out.append(ann)
     return out
 
@@ -40,17 +39,16 @@ def _coco(images: list[dict], categories: list[dict], annotations: list[dict]) -
     return coco
 
 
-def image_ap(gt: dict, results: list) -> dict:
+def image_ap(inputs: Inputs) -> dict:
     """COCO mask AP (IoU 0.50:0.95) and AP50 over all frames; -1 where there is no ground truth."""
-    check_inputs(gt, results)
     images, image_ids = [], {}
-    for video in gt["videos"]:
-        for t in range(video["length"]):
-            image_ids[video["id"], t] = len(images) + 1
-            images.append({"id": len(images) + 1, "height": video["height"], "width": video["width"]})
+    for video in inputs.videos:
+        for t in range(video.length):
+            image_ids[video.id, t] = len(images) + 1
+            images.append({"id": len(images) + 1, "height": video.shape[0], "width": video.shape[1]})
     with contextlib.redirect_stdout(io.StringIO()):  # pycocotools reports progress on stdout
-        truth = _coco(images, gt["categories"], _frame_annotations(gt["annotations"], image_ids, with_score=False))
-        detections = _coco(images, gt["categories"], _frame_annotations(results, image_ids, with_score=True))
+        truth = _coco(images, inputs.categories, _frame_annotations(inputs.truth, image_ids, with_score=False))
+        detections = _coco(images, inputs.categories, _frame_annotations(inputs.predicted, image_ids, with_score=True))
         evaluator = COCOeval(truth, detections, iouType="segm")
         evaluator.evaluate()
         evaluator.accumulate()

@@ -9,13 +9,11 @@ from __future__ import annotations
 
 import contextlib
 import io
-from collections import defaultdict
 
 import numpy as np
 from pycocotools import mask as mask_utils
 
-from stow.data import ytvis
-from stow.eval.vis_ap import check_inputs
+from stow.eval.inputs import Inputs, ScoredTrack
 
 DEFAULT_SCORE_THRESHOLD = 0.5
 
@@ -32,21 +30,20 @@ def _metric_classes():
 
 
 
-def _frame_ids(tracks: list[dict], length: int) -> list[np.ndarray]:
+def _frame_ids(tracks: list[ScoredTrack], length: int) -> list[np.ndarray]:
     """Per frame, the ids of the tracks present there, numbered 0.. over the tracks that ever appear."""
-    present = [i for i, track in enumerate(tracks) if any(rle is not None for rle in track["segmentations"])]
+    present = [i for i, track in enumerate(tracks) if any(mask is not None for mask in track.masks)]
     new_id = {i: k for k, i in enumerate(present)}
-    return [np.array([new_id[i] for i in present if tracks[i]["segmentations"][t] is not None], int)
-            for t in range(length)]
+    return [np.array([new_id[i] for i in present if tracks[i].masks[t] is not None], int) for t in range(length)]
 
 
-def sequence_data(gts: list[dict], dts: list[dict], length: int) -> dict:
+def sequence_data(gts: list[ScoredTrack], dts: list[ScoredTrack], length: int) -> dict:
     """trackeval's input for one video: ids per frame and their similarity, the mask IoU [gt x tracker]."""
     gt_ids, tracker_ids = _frame_ids(gts, length), _frame_ids(dts, length)
     similarity = []
     for t in range(length):
-        g = [ytvis.coco_rle(track["segmentations"][t]) for track in gts if track["segmentations"][t] is not None]
-        d = [ytvis.coco_rle(track["segmentations"][t]) for track in dts if track["segmentations"][t] is not None]
+        g = [track.masks[t].rle for track in gts if track.masks[t] is not None]
+        d = [track.masks[t].rle for track in dts if track.masks[t] is not None]
         iou = np.asarray(mask_utils.iou(d, g, [0] * len(g)), float).reshape(len(d), len(g))
         similarity.append(iou.T)
     return {
@@ -57,20 +54,16 @@ def sequence_data(gts: list[dict], dts: list[dict], length: int) -> dict:
     }
 
 
-def tracking_metrics(gt: dict, results: list, score_threshold: float = DEFAULT_SCORE_THRESHOLD) -> dict:
+def tracking_metrics(inputs: Inputs, score_threshold: float = DEFAULT_SCORE_THRESHOLD) -> dict:
     """HOTA, DetA, AssA (each averaged over trackeval's localisation thresholds), IDF1 and ID switches of the
     predictions scoring at least `score_threshold`, combined over all videos."""
-    check_inputs(gt, results)
     metrics = _metric_classes()
-    tracks = {"gt": defaultdict(list), "dt": defaultdict(list)}
-    for kind, entries in (("gt", gt["annotations"]), ("dt", [d for d in results if d["score"] >= score_threshold])):
-        for entry in entries:
-            tracks[kind][entry["video_id"]].append(entry)
     per_video = {metric: {} for metric in metrics}
-    for video in gt["videos"]:
-        data = sequence_data(tracks["gt"][video["id"]], tracks["dt"][video["id"]], video["length"])
+    for video in inputs.videos:
+        kept = [d for d in video.predicted if d.entry["score"] >= score_threshold]
+        data = sequence_data(video.truth, kept, video.length)
         for metric in metrics:
-            per_video[metric][str(video["id"])] = metric.eval_sequence(data)
+            per_video[metric][str(video.id)] = metric.eval_sequence(data)
     hota, clear, identity = (metric.combine_sequences(per_video[metric]) for metric in metrics)
     return {"HOTA": float(np.mean(hota["HOTA"])), "DetA": float(np.mean(hota["DetA"])),
             "AssA": float(np.mean(hota["AssA"])), "IDF1": float(identity["IDF1"]), "IDSW": int(clear["IDSW"])}

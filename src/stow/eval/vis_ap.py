@@ -10,12 +10,10 @@ the frames where it appears (not COCO's 32^2 and 96^2). A figure with no ground 
 
 from __future__ import annotations
 
-import math
-from collections import defaultdict
-
 import numpy as np
+from pycocotools import mask as mask_utils
 
-from stow.data.ytvis import decode_mask, mask_area_and_box, rle_problem
+from stow.eval.inputs import Inputs, Mask, ScoredTrack, load_inputs
 
 IOU_THRESHOLDS = np.linspace(0.5, 0.95, 10)
 RECALL_POINTS = np.linspace(0.0, 1.0, 101)
@@ -24,63 +22,25 @@ AREA_RANGES = {"all": (0.0, 1e5 ** 2), "small": (0.0, 128.0 ** 2), "medium": (12
                "large": (256.0 ** 2, 1e5 ** 2)}
 
 
-def check_inputs(gt: dict, results: list, gt_file=None, results_file=None) -> None:
-    """Refuse, with the offending entry (and its file, where given) named, what the official evaluator would
-    silently zip or drop."""
-    gt_name = f"{gt_file}: " if gt_file else ""
-    for i, v in enumerate(gt.get("videos", [])):
-        if not (isinstance(v, dict) and all(isinstance(v.get(k), int) for k in ("id", "length", "height", "width"))):
-            raise ValueError(f"{gt_name}video {i} is not a JSON object with integer id, length, height and width")
-    videos = {v["id"]: v for v in gt.get("videos", [])}
-    if not videos:
-        raise ValueError(f"{gt_name}the ground truth has no videos")
-    categories = {c.get("id") for c in gt.get("categories", []) if isinstance(c, dict)}
-    for where, tracks, scored in ((f"{gt_name}ground-truth annotation", gt.get("annotations", []), False),
-                                  (f"{results_file}: results entry" if results_file else "results entry", results, True)):
-        for i, track in enumerate(tracks):
-            if not isinstance(track, dict):
-                raise ValueError(f"{where} {i} is not a JSON object")
-            name = f"{where} {i} (video {track.get('video_id')})"
-            video = videos.get(track.get("video_id"))
-            if video is None:
-                raise ValueError(f"{name}: the video id is not in the ground truth")
-            if track.get("category_id") not in categories:
-                raise ValueError(f"{name}: category {track.get('category_id')} is not in the ground truth")
-            score = track.get("score")
-            if scored and (isinstance(score, bool) or not isinstance(score, (int, float)) or not math.isfinite(score)):
-                raise ValueError(f"{name} has the score {score!r}; a score is a finite number")
-            segmentations = track.get("segmentations")
-            if not isinstance(segmentations, list) or len(segmentations) != video["length"]:
-                n = len(segmentations) if isinstance(segmentations, list) else 0
-                raise ValueError(f"{name} has {n} segmentations but the video has {video['length']} frames")
-            size = [video["height"], video["width"]]
-            for t, rle in enumerate(segmentations):
-                if rle is None:
-                    continue
-                if isinstance(rle, dict) and rle.get("size", size) != size:
-                    raise ValueError(f"{name}, frame {t}: mask size {rle['size']} is not the video's {size}")
-                problem = rle_problem(rle)
-                if problem is not None:
-                    raise ValueError(f"{name}, frame {t} {problem}")
-
-
-def _masks(rles: list, shape: tuple[int, int]) -> np.ndarray:
+def _masks(masks: list[Mask | None], shape: tuple[int, int]) -> np.ndarray:
     """Flattened masks as float rows (zeros where absent), so that a matrix product counts intersections."""
-    out = np.zeros((len(rles), shape[0] * shape[1]))
-    for i, rle in enumerate(rles):
-        if rle is not None:
-            out[i] = decode_mask(rle).ravel()
+    out = np.zeros((len(masks), shape[0] * shape[1]))
+    for i, mask in enumerate(masks):
+        if mask is not None:
+            out[i] = mask_utils.decode(mask.rle).astype(bool).ravel()
     return out
 
 
-def sequence_ious(predicted: list[list], truth: list[list], shape: tuple[int, int]) -> np.ndarray:
-    """IoU over the sequence of each predicted track (rows) with each ground-truth track (columns)."""
+def sequence_ious(predicted: list[list[Mask | None]], truth: list[list[Mask | None]],
+                  shape: tuple[int, int]) -> np.ndarray:
+    """IoU over the sequence of each predicted track (rows) with each ground-truth track (columns), from
+    their masks frame by frame."""
     inter = np.zeros((len(predicted), len(truth)))
     union = np.zeros_like(inter)
     if inter.size == 0:
         return inter
     for frame in zip(*predicted, *truth):
-        if all(rle is None for rle in frame):
+        if all(mask is None for mask in frame):
             continue
         d, g = _masks(frame[:len(predicted)], shape), _masks(frame[len(predicted):], shape)
         i = d @ g.T
@@ -89,10 +49,12 @@ def sequence_ious(predicted: list[list], truth: list[list], shape: tuple[int, in
     return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
 
 
-def _mean_area(track: dict, areas: list | None = None) -> float:
-    """Mean area over the frames where the track appears (0 if it never does); ground truth gives its areas."""
+def _mean_area(track: ScoredTrack, given: bool = False) -> float:
+    """Mean area over the frames where the track appears (0 if it never does); with `given`, the
+    track's own "areas" where it has them (ground truth's)."""
+    areas = track.entry.get("areas") if given else None
     if areas is None:
-        areas = [mask_area_and_box(rle)[0] if rle is not None else None for rle in track["segmentations"]]
+        areas = [mask.area if mask is not None else None for mask in track.masks]
     present = [a for a in areas if a]
     return float(np.mean(present)) if present else 0.0
 
@@ -124,13 +86,13 @@ def _match(ious: np.ndarray, gt_ignored: np.ndarray) -> tuple[np.ndarray, np.nda
     return matched, ignored
 
 
-def _evaluate_video(gts: list[dict], dts: list[dict], shape: tuple[int, int]) -> list[dict]:
+def _evaluate_video(gts: list[ScoredTrack], dts: list[ScoredTrack], shape: tuple[int, int]) -> list[dict]:
     """Matches of one video and category, per area range, for its best-scored MAX_DETS[-1] detections."""
-    dts = [dts[i] for i in np.argsort([-d["score"] for d in dts], kind="stable")][:MAX_DETS[-1]]
-    ious = sequence_ious([d["segmentations"] for d in dts], [g["segmentations"] for g in gts], shape)
-    gt_areas = np.array([_mean_area(g, g.get("areas")) for g in gts])
+    dts = [dts[i] for i in np.argsort([-d.entry["score"] for d in dts], kind="stable")][:MAX_DETS[-1]]
+    ious = sequence_ious([d.masks for d in dts], [g.masks for g in gts], shape)
+    gt_areas = np.array([_mean_area(g, given=True) for g in gts])
     dt_areas = np.array([_mean_area(d) for d in dts])
-    scores = np.array([d["score"] for d in dts], float)
+    scores = np.array([d.entry["score"] for d in dts], float)
     out = []
     for lo, hi in AREA_RANGES.values():
         gt_ignored = (gt_areas < lo) | (gt_areas > hi)
@@ -169,19 +131,15 @@ def _mean(values: list[np.ndarray]) -> float:
     return float(np.mean(values)) if values else -1.0
 
 
-def match_tracks(gt: dict, results: list) -> dict:
+def match_tracks(inputs: Inputs) -> dict:
     """The costly step, done once for every figure and curve: {(area range, max detections):
     [(precision, recall) per category with ground truth]}."""
-    check_inputs(gt, results)
-    shapes = {v["id"]: (v["height"], v["width"]) for v in gt["videos"]}
-    tracks = {"gt": defaultdict(list), "dt": defaultdict(list)}
-    for kind, entries in (("gt", gt["annotations"]), ("dt", results)):
-        for entry in entries:
-            tracks[kind][entry["video_id"], entry["category_id"]].append(entry)
     per_range = {(name, m): [] for name in AREA_RANGES for m in MAX_DETS}  # one entry per category with ground truth
-    for category in sorted({c["id"] for c in gt["categories"]}):
-        evals = [_evaluate_video(tracks["gt"][v, category], tracks["dt"][v, category], shapes[v])
-                 for v in sorted(shapes)]
+    videos = sorted(inputs.videos, key=lambda v: v.id)
+    for category in sorted({c["id"] for c in inputs.categories}):
+        evals = [_evaluate_video([g for g in v.truth if g.entry["category_id"] == category],
+                                 [d for d in v.predicted if d.entry["category_id"] == category], v.shape)
+                 for v in videos]
         for a, name in enumerate(AREA_RANGES):
             for m in MAX_DETS:
                 pr = _precision_recall([e[a] for e in evals], m)
@@ -201,9 +159,10 @@ def precision_recall_curve(per_range: dict) -> dict[str, list[float]]:
     return {"recall": RECALL_POINTS.tolist(), "AP50": mean[0].tolist(), "AP": mean.mean(axis=0).tolist()}
 
 
-def video_ap(gt: dict, results: list) -> dict:
-    """AP (IoU 0.50:0.95), AP50, AP75, APs/APm/APl and AR1/AR10/AR100 of a YouTube-VIS results list."""
-    return ap_figures(match_tracks(gt, results))
+def video_ap(gt, results) -> dict:
+    """AP (IoU 0.50:0.95), AP50, AP75, APs/APm/APl and AR1/AR10/AR100 of a YouTube-VIS results list
+    (a path or the list) against its ground truth (a path or the dict)."""
+    return ap_figures(match_tracks(load_inputs(gt, results)))
 
 
 def ap_figures(per_range: dict) -> dict:
