@@ -1,7 +1,10 @@
 """STOW's object-query decoder: Mask2Former's masked-attention blocks, each ending with the paper's
-multi-frame attention layer, through which the queries of every frame see those of all frames."""
+multi-frame attention layer, through which the queries of every frame see those of all frames; and
+the masked-attention loop it shares with Mask2Former-video's clip queries."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -78,6 +81,23 @@ def level_memories(multi_scale: list[Tensor], level_embed: nn.Embedding) -> tupl
     return memories, positions, shapes
 
 
+def masked_decoding(blocks: nn.ModuleList, x: Tensor, query_pos: Tensor, memories: list, positions: list,
+                    shapes: list, nheads: int, batch: int, frames: int, read_out: Callable[[Tensor], dict],
+                    previous_masks: Callable[[Tensor, list, int], Tensor], every_layer: bool = True) -> list[dict]:
+    """The masked-attention loop: block i reads feature level i mod L, each query only where its
+    previous mask lies (attention_mask of previous_masks(x, predictions, level), [N, T, Q, h, w]);
+    read_out(x) is each block's prediction, and the first one's, from the learnable queries alone.
+    Without `every_layer` (inference), only the last block's queries are read out."""
+    predictions = [read_out(x)] if every_layer or not blocks else []
+    for i, block in enumerate(blocks):
+        level = i % len(memories)
+        mask = attention_mask(previous_masks(x, predictions, level), shapes[level], nheads)
+        x = block(x, query_pos, memories[level], positions[level], mask, batch, frames)
+        if every_layer or i == len(blocks) - 1:
+            predictions.append(read_out(x))
+    return predictions
+
+
 class QueryDecoder(nn.Module):
     def __init__(self, cfg: ModelConfig, num_levels: int = 3):
         super().__init__()
@@ -109,12 +129,10 @@ class QueryDecoder(nn.Module):
         if final_only:
             level_pixels = [F.interpolate(mask_features, size=shape, mode="bilinear", align_corners=False)
                             for shape in shapes]
-        predictions = [] if final_only and self.blocks else [self.heads(x, mask_features)]
-        for i, block in enumerate(self.blocks):
-            level = i % len(memories)
+
+        def previous_masks(x: Tensor, predictions: list, level: int) -> Tensor:  # [N, 1, Q, h, w]: a frame alone
             masks = self.heads.mask_logits(x, level_pixels[level]) if final_only else predictions[-1]["masks"]
-            mask = attention_mask(masks[:, None], shapes[level], self.nheads)
-            x = block(x, query_pos, memories[level], positions[level], mask, batch, frames)
-            if not final_only or i == len(self.blocks) - 1:
-                predictions.append(self.heads(x, mask_features))
-        return predictions
+            return masks[:, None]
+
+        return masked_decoding(self.blocks, x, query_pos, memories, positions, shapes, self.nheads, batch, frames,
+                               lambda x: self.heads(x, mask_features), previous_masks, every_layer=not final_only)

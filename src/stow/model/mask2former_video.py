@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from stow.model.decoder import DecoderBlock, attention_mask, level_memories
+from stow.model.decoder import DecoderBlock, level_memories, masked_decoding
 from stow.model.heads import mlp
 from stow.model.stow import FrameFeatures, SegmentationNetwork
 
@@ -53,10 +53,7 @@ class Mask2FormerVideo(SegmentationNetwork):
         pixels = features.mask_features.unflatten(0, (batch, frames))
         query_pos = self.query_pos.weight[None].expand(batch, -1, -1)
         x = self.query_feat.weight[None].expand(batch, -1, -1)
-        predictions = [self.heads(x, pixels)]
-        for i, block in enumerate(self.blocks):
-            level = i % len(memories)
-            mask = attention_mask(predictions[-1]["masks"], shapes[level], self.cfg.nheads)
-            x = block(x, query_pos, memories[level], positions[level], mask, batch, frames)
-            predictions.append(self.heads(x, pixels))
+        predictions = masked_decoding(self.blocks, x, query_pos, memories, positions, shapes, self.cfg.nheads, batch,
+                                      frames, lambda x: self.heads(x, pixels),
+                                      lambda x, predictions, level: predictions[-1]["masks"])
         return {"video_layers": predictions}
