@@ -34,11 +34,11 @@ from stow.data import ytvis
 from stow.folder_lock import folder_lock
 from stow.sim.assets import SPLITS, object_pool
 from stow.sim.depth_sensor import plain_depth_noise
-from stow.sim.look import LOOKS, sample_appearance
+from stow.sim.look import LOOKS, Appearance, sample_appearance
 from stow.sim.physics import Physics
 from stow.sim.protocols import EventRates, SettleError, ShelfBin, Tabletop
 from stow.sim.render import Camera
-from stow.sim.world import camera_frame, compile_world, sample_room
+from stow.sim.world import Room, camera_frame, compile_world, sample_room
 
 SCENES = ("tabletop", "shelf")
 FORMAT = "stow-ytvis/1"
@@ -151,7 +151,48 @@ def make_sequence(cfg: GenerateConfig, index: int, out: Path) -> int:
     ) from error
 
 
+@dataclass
+class Scene:
+    """One sequence's world before its first frame, and the streams its frames still draw from."""
+
+    room: Room
+    appearance: Appearance | None  # None: the plain look
+    chosen: list  # the objects in the world, by their index in it
+    physics: Physics
+    protocol: Tabletop | ShelfBin  # the events between frames
+    noise_rng: np.random.Generator
+    look_rng: np.random.Generator
+
+
+@dataclass
+class Recording:
+    """What a sequence's frames recorded, besides their PNGs."""
+
+    order: dict[int, int] = field(default_factory=dict)  # object index -> placement order (1 = placed first)
+    masks: dict[int, list] = field(default_factory=dict)  # object index -> one RLE or None per frame so far
+    frames: list[dict] = field(default_factory=list)  # per frame: its events and every seen object's pose
+    intrinsics: np.ndarray | None = None
+
+
 def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> int:
+    """Simulate, record and write sequence `index`: built in a hidden folder, renamed into place when whole."""
+    scene = _build_scene(cfg, index, attempt)
+    name, video_id = f"{index:05d}", index + 1
+    final, tmp = out / "videos" / name, out / "videos" / f".tmp-{name}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "rgb").mkdir(parents=True)
+    (tmp / "depth").mkdir()
+    recording = _record_frames(cfg, scene, video_id, tmp)
+    video = _video_record(cfg, index, scene, recording)
+    annotations = _annotations(cfg, video_id, recording)
+    ytvis.write_json_atomic(tmp / "sequence.json", {"video": video, "annotations": annotations})
+    shutil.rmtree(final, ignore_errors=True)
+    tmp.rename(final)
+    return cfg.frames
+
+
+def _build_scene(cfg: GenerateConfig, index: int, attempt: int) -> Scene:
+    """The room, look and objects of sequence `index`, compiled into a physics world with its event script."""
     rng = sequence_rng(cfg, index, attempt=attempt)
     noise_rng = sequence_rng(cfg, index, stream=DEPTH_NOISE_STREAM, attempt=attempt)
     look_rng = sequence_rng(cfg, index, stream=LOOK_STREAM, attempt=attempt)
@@ -166,65 +207,73 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
         protocol = Tabletop(physics, room, [a.kind for a in chosen], rng, cfg.rates)
     else:
         protocol = ShelfBin(physics, room, rng, cfg.rates)
+    return Scene(room, appearance, chosen, physics, protocol, noise_rng, look_rng)
 
-    name = f"{index:05d}"
-    video_id = index + 1
-    final = out / "videos" / name
-    tmp = out / "videos" / f".tmp-{name}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    (tmp / "rgb").mkdir(parents=True)
-    (tmp / "depth").mkdir()
 
-    order: dict[int, int] = {}  # pool index -> placement order (1 = placed first)
-    masks: dict[int, list] = {}
-    frames_meta = []
+def _sensed_frame(cfg: GenerateConfig, scene: Scene, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """The frame the camera takes now: RGB and depth with the look's (or the plain) sensor effects,
+    the object index of each pixel, and each object's visible fraction."""
+    rgb = camera.rgb()
+    depth = camera.depth()
+    geoms = camera.geom_ids()
+    ids = camera.instances(geoms)
+    if scene.appearance is None:
+        if cfg.depth_noise:
+            depth = plain_depth_noise(depth, scene.noise_rng)
+    else:
+        if cfg.depth_noise:
+            focal = camera.intrinsics[0, 0]
+            depth = scene.appearance.depth.measure(depth, rgb, camera.specular(geoms), focal, scene.look_rng)
+        rgb = scene.appearance.camera.apply(rgb, scene.look_rng)
+    return rgb, depth, ids, camera.visible_fractions()
+
+
+def _record_frames(cfg: GenerateConfig, scene: Scene, video_id: int, folder: Path) -> Recording:
+    """Run the event script frame by frame, writing each frame's PNGs into `folder` and recording its
+    objects' masks, poses and events."""
+    recording = Recording()
+    order, masks, physics = recording.order, recording.masks, scene.physics
     camera = Camera(physics, cfg.width, cfg.height)
     try:
-        for t, events in enumerate(protocol.frames(cfg.frames)):
+        for t, events in enumerate(scene.protocol.frames(cfg.frames)):
             for i in events.added:
                 order[i] = len(order) + 1
-            rgb = camera.rgb()
-            depth = camera.depth()
-            geoms = camera.geom_ids()
-            ids = camera.instances(geoms)
-            if appearance is None:
-                if cfg.depth_noise:
-                    depth = plain_depth_noise(depth, noise_rng)
-            else:
-                if cfg.depth_noise:
-                    focal = camera.intrinsics[0, 0]
-                    depth = appearance.depth.measure(depth, rgb, camera.specular(geoms), focal, look_rng)
-                rgb = appearance.camera.apply(rgb, look_rng)
-            visible = camera.visible_fractions()
-            _write_png(tmp / "rgb" / f"{t:05d}.png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-            _write_png(tmp / "depth" / f"{t:05d}.png", np.clip(np.round(depth * 1000), 0, 65535).astype(np.uint16))
+            rgb, depth, ids, visible = _sensed_frame(cfg, scene, camera)
+            _write_png(folder / "rgb" / f"{t:05d}.png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+            _write_png(folder / "depth" / f"{t:05d}.png", np.clip(np.round(depth * 1000), 0, 65535).astype(np.uint16))
             for i in order:
                 mask = ids == i
                 seen = physics.active[i] and mask.sum() >= cfg.min_mask_pixels
                 masks.setdefault(i, [None] * t).append(ytvis.encode_mask(mask) if seen else None)
-            oid = lambda i: video_id * 1000 + order[i]  # noqa: E731  annotation id of pool index i
-            frames_meta.append(
-                {
-                    "events": {
-                        "added": [oid(i) for i in events.added],
-                        "moved": [oid(i) for i in events.moved],
-                        "flipped": [oid(i) for i in events.flipped],
-                        "removed": [oid(i) for i in events.removed],
-                        "occluded": sorted(oid(i) for i, f in visible.items() if f < OCCLUDED_BELOW),
-                    },
-                    "occluder": events.occluder,
-                    "objects": {
-                        str(oid(i)): {
-                            "pose": _round(np.concatenate(physics.pose(i))),
-                            "visible_fraction": round(visible[i], 4),
-                        }
-                        for i in sorted(visible, key=lambda i: order[i])
-                    },
-                }
-            )
+            recording.frames.append(_frame_record(events, visible, physics, order, video_id))
     finally:
         camera.close()  # two offscreen renderers
+    recording.intrinsics = camera.intrinsics
+    return recording
 
+
+def _frame_record(events, visible: dict, physics: Physics, order: dict[int, int], video_id: int) -> dict:
+    """A frame's entry in the video record: the events before it and each visible object's pose, by annotation id."""
+    oid = lambda i: video_id * 1000 + order[i]  # noqa: E731  annotation id of object index i
+    return {
+        "events": {
+            "added": [oid(i) for i in events.added],
+            "moved": [oid(i) for i in events.moved],
+            "flipped": [oid(i) for i in events.flipped],
+            "removed": [oid(i) for i in events.removed],
+            "occluded": sorted(oid(i) for i, f in visible.items() if f < OCCLUDED_BELOW),
+        },
+        "occluder": events.occluder,
+        "objects": {
+            str(oid(i)): {"pose": _round(np.concatenate(physics.pose(i))), "visible_fraction": round(visible[i], 4)}
+            for i in sorted(visible, key=lambda i: order[i])
+        },
+    }
+
+
+def _video_record(cfg: GenerateConfig, index: int, scene: Scene, recording: Recording) -> dict:
+    """The sequence's YouTube-VIS video entry, with the camera, room, objects and per-frame events stow adds."""
+    name, video_id, room, appearance = f"{index:05d}", index + 1, scene.room, scene.appearance
     rot = camera_frame(room.eye, room.target)
     cam_to_world = np.eye(4)
     cam_to_world[:3, :3], cam_to_world[:3, 3] = rot, room.eye
@@ -241,7 +290,7 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
         "seed": cfg.seed,
         "sequence_index": index,
         "camera": {
-            "intrinsics": [_round(r) for r in camera.intrinsics],
+            "intrinsics": [_round(r) for r in recording.intrinsics],
             "cam_to_world": [_round(r) for r in cam_to_world],
             "convention": "OpenCV: x right, y down, z forward; world z up, metres",
             "fovy_degrees": round(room.fovy, 4),
@@ -253,16 +302,21 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
             "ambient": round(float(np.mean(appearance.ambient)) if appearance else room.ambient, 4),
         },
         "objects": [
-            {"id": video_id * 1000 + k, "placement_order": k, **chosen[i].metadata()}
-            for i, k in sorted(order.items(), key=lambda item: item[1])
+            {"id": video_id * 1000 + k, "placement_order": k, **scene.chosen[i].metadata()}
+            for i, k in sorted(recording.order.items(), key=lambda item: item[1])
         ],
-        "frames": frames_meta,
+        "frames": recording.frames,
     }
     if appearance is not None:  # plain videos keep the record they had before there were looks
         video["look"] = appearance.record()
+    return video
+
+
+def _annotations(cfg: GenerateConfig, video_id: int, recording: Recording) -> list[dict]:
+    """One YouTube-VIS annotation per placed object, in placement order, with a mask or None in every frame."""
     annotations = []
-    for i, k in sorted(order.items(), key=lambda item: item[1]):
-        segs = masks[i] + [None] * (cfg.frames - len(masks[i]))
+    for i, k in sorted(recording.order.items(), key=lambda item: item[1]):
+        segs = recording.masks[i] + [None] * (cfg.frames - len(recording.masks[i]))
         boxes = [ytvis.mask_area_and_box(s) if s else None for s in segs]
         annotations.append(
             {
@@ -278,10 +332,7 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
                 "bboxes": [b[1] if b else None for b in boxes],
             }
         )
-    ytvis.write_json_atomic(tmp / "sequence.json", {"video": video, "annotations": annotations})
-    shutil.rmtree(final, ignore_errors=True)
-    tmp.rename(final)
-    return cfg.frames
+    return annotations
 
 
 def shard_indices(sequences: int, shard: tuple[int, int]) -> list[int]:
