@@ -78,7 +78,7 @@ def network_differences(cfg: ModelConfig, saved: ModelConfig) -> list[str]:
             and not (key == "in_channels" and (theirs[key], own[key]) == (3, 4))]
 
 
-def load_network(model: SegmentationNetwork, path: str | Path) -> None:
+def load_init_weights(model: SegmentationNetwork, path: str | Path) -> None:
     """Start every weight of the network from a weights file (fine-tuning, or a long run carried on
     from its last shipped weights); RGB weights can start an RGB-D network as in `load_encoder`. The
     run's model section must describe the file's network (network_differences)."""
@@ -279,7 +279,7 @@ def run_training(cfg: Config, architecture, resume: bool = False, progress: bool
     if cfg.train.init_encoder:
         load_encoder(model, cfg.train.init_encoder)  # a resumed run's checkpoint overrides it below
     if cfg.train.init_weights:
-        load_network(model, cfg.train.init_weights)
+        load_init_weights(model, cfg.train.init_weights)
     model = model.to(device)
     criterion = architecture.criterion(cfg.loss).to(device)
     step = TrainingStep(model, criterion)
