@@ -32,7 +32,10 @@ HERE_SRC = Path(__file__).resolve().parents[1] / "src"
 def worker(args: argparse.Namespace) -> None:
     """Train `--iterations` iterations and print seconds per iteration after the warm-up, and the log."""
     from stow.config import load_config
-    from stow.train.loop import train
+    try:  # stow.methods has it since the method registry; older trees under --compare do not
+        from stow.methods import train
+    except ImportError:
+        from stow.train.loop import train
 
     out = Path(args.out)
     overrides = [f"train.data={args.data}", "train.val_data=null", f"train.out={out}",
