@@ -62,8 +62,8 @@ def test_tracker_settings_come_from_the_file_then_the_method_then_the_caller(tmp
     weights = save_weights(tmp_path / "w.safetensors", build_network(cfg), cfg,
                            info={"input_size": "64x48", "tracker": json.dumps(saved)})
     assert load_tracker(weights).settings.similarity == "max" and method.settings == {}
-    latest = load_tracker(weights, "stow-latest-member").settings
+    latest = load_tracker(weights, "cpu", method="stow-latest-member").settings  # (weights, device) as before the registry
     assert (latest.similarity, latest.window, latest.delta_score) == ("latest", 3, 0.3)
-    assert load_tracker(weights, "stow-latest-member", similarity="max").settings.similarity == "max"
+    assert load_tracker(weights, method="stow-latest-member", similarity="max").settings.similarity == "max"
     video = method_weights(tmp_path / "vita.safetensors", METHODS["vita"])
     assert type(load_tracker(video)) is METHODS["vita"].tracker  # without --method: the method of the weights' network

@@ -39,7 +39,7 @@ def test_every_tracker_cuts_its_masks_at_the_weights_mask_threshold(name, tmp_pa
         settings = {**vars(TrackerConfig(delta_score=0.0)), "mask_threshold": threshold}
         weights = save_weights(tmp_path / f"{threshold}.safetensors", network, cfg,
                                info={"input_size": "64x48", "tracker": json.dumps(settings)})
-        tracker = load_tracker(weights, name)
+        tracker = load_tracker(weights, method=name)
         assert tracker.settings.mask_threshold == threshold
         pixels[threshold] = sum(int(m.sum()) for t in tracker.track(images) for m in t.masks if m is not None)
     assert pixels[0.3] > pixels[0.7]

@@ -212,7 +212,7 @@ def cmd_track(args) -> int:
         args.weights = _shipped_weights_for_track(args)
     given = {"window": args.window, "delta_score": args.delta_score, "delta_match": args.delta_match,
              "similarity": args.similarity, "mask_threshold": args.mask_threshold}
-    tracker = load_tracker(args.weights, args.method, args.device, **{k: v for k, v in given.items() if v is not None})
+    tracker = load_tracker(args.weights, args.device, method=args.method, **{k: v for k, v in given.items() if v is not None})
     if shipped:
         from stow.pretrained import describe
 

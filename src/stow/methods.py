@@ -124,7 +124,7 @@ def default_method(network: SegmentationNetwork) -> Method:
     return next(m for m in METHODS.values() if m.architecture == network.cfg.architecture)
 
 
-def load_tracker(weights: str | Path, method: str | None = None, device: str = "cpu", **settings):
+def load_tracker(weights: str | Path, device: str | torch.device = "cpu", *, method: str | None = None, **settings):
     """A tracker of `method` (default: the one of the weights' network) for a weights file, at the input
     size the network was trained with. Tracker settings: the file's, then the method's, then `settings`."""
     if method is not None and method not in METHODS:

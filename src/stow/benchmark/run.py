@@ -83,7 +83,7 @@ def score_method(method: Method, weights: Path, test_data: Path, out: Path, prog
     made_by = {"weights": _file_hash(weights), "tracker": method.tracker.name, "options": method.settings,
                "test_data": _file_hash(gt_path)}
     if not (results.exists() and record.exists() and json.loads(record.read_text())["made_by"] == made_by):
-        tracker = load_tracker(weights, method.name)
+        tracker = load_tracker(weights, method=method.name)
         start = time.perf_counter()
         track_dataset(tracker, test_data, out, progress=progress)
         atomic_write_text(record, json.dumps({"made_by": made_by,

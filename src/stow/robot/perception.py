@@ -47,7 +47,7 @@ class TrackingMethod:
 
     def __init__(self, method: Method, weights: Path, device: str = "cpu"):
         self.name, self.weights = method.name, Path(weights)
-        self.tracker = load_tracker(weights, method.name, device)  # with the weights' tracker settings, as stow track
+        self.tracker = load_tracker(weights, device, method=method.name)  # with the weights' tracker settings, as stow track
 
     def name_target(self, trial: Trial) -> np.ndarray | None:
         depths = trial.depths if self.tracker.model.cfg.in_channels == 4 else None
