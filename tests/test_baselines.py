@@ -39,9 +39,10 @@ def box(shape: tuple[int, int], top: int, left: int, height: int, width: int) ->
     return mask
 
 
-def tiny_model(multi_frame: bool = False) -> STOW:
+def tiny_model() -> STOW:
+    """A per-frame network, as MinVIS and segment-then-track are trained (FRAME_LOSSES_ONLY)."""
     torch.manual_seed(0)
-    cfg = load_config(None, TINY_NETWORK + [f"model.multi_frame={str(multi_frame).lower()}"]).model
+    cfg = load_config(None, TINY_NETWORK + ["model.multi_frame=false"]).model
     return STOW.from_config(cfg).eval()
 
 
@@ -131,11 +132,6 @@ def test_layers_carry_the_normalised_queries_the_heads_read():
         final = model(torch.rand(1, 2, 3, 48, 64))["layers"][-1]
         assert final["queries"].shape == (1, 2, 8, 32)
         torch.testing.assert_close(model.decoder.heads.existence(final["queries"]), final["logits"])
-
-
-def test_minvis_refuses_weights_with_multi_frame_attention():
-    with pytest.raises(ValueError, match="multi_frame=false"):
-        MinVIS(tiny_model(multi_frame=True), (64, 48))
 
 
 @pytest.mark.parametrize("make", [lambda m: MinVIS(m, (64, 48), TrackerConfig(delta_score=0.0)),

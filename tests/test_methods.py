@@ -8,7 +8,7 @@ import json
 
 import cv2
 import pytest
-from conftest import TINY_NETWORK
+from conftest import TINY_NETWORK, tiny_weights
 
 from stow.cli import main
 from stow.config import load_config
@@ -53,6 +53,18 @@ def test_a_method_refuses_the_weights_of_another_network_and_unknown_names_list_
     assert "--method vita tracks with vita weights" in capsys.readouterr().err
     assert main(["track", "--method", "nope", *args]) == 1
     assert "unknown method 'nope'; choose from stow, stow-single-frame" in capsys.readouterr().err
+
+
+def test_methods_refuse_weights_trained_without_the_network_settings_they_require(tmp_path):
+    multi_frame = tiny_weights(tmp_path / "multi.safetensors")
+    for name in ("stow-single-frame", "minvis"):
+        with pytest.raises(ValueError, match=f"--method {name} tracks with weights trained with model.multi_frame=false, "
+                                             "but .* holds a network with model.multi_frame=true"):
+            load_tracker(multi_frame, method=name)
+    assert type(load_tracker(multi_frame, method="sift")) is METHODS["sift"].tracker  # sift runs on any STOW weights
+    single_frame = tiny_weights(tmp_path / "single.safetensors", multi_frame=False)
+    for name in ("stow-single-frame", "minvis", "sift", "stow"):
+        assert type(load_tracker(single_frame, method=name)) is METHODS[name].tracker
 
 
 def test_tracker_settings_come_from_the_file_then_the_method_then_the_caller(tmp_path):

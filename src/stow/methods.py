@@ -10,6 +10,7 @@ branches on a method's name: the networks, criteria and trackers only know their
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -57,6 +58,7 @@ class Method:
     training: tuple[str, ...] = ()  # config overrides, besides the architecture, of the run that trains it
     run: str = "stow"  # that run's name: methods that differ only in how they track share one
     settings: dict = field(default_factory=dict)  # tracker settings it fixes, over the weights file's
+    requires: dict = field(default_factory=dict)  # network settings (model.*) the weights must have been trained with
     paper: dict = field(default_factory=dict)  # the paper's figures for it, see PAPER_SOURCES in stow.benchmark.report
 
     @property
@@ -71,11 +73,11 @@ METHODS = {m.name: m for m in (
            paper={"shelf_real": (55.6, 81.3), "tabletop_real": (49.7, 75.4), "tabletop_syn": (74.1, 89.3),
                   "tabletop_syn_image": (87.6, 95.3)}),
     Method("stow-single-frame", "STOW without multi-frame attention", STOWTracker,
-           training=("model.multi_frame=false",), run="stow-single-frame",
+           training=("model.multi_frame=false",), run="stow-single-frame", requires={"multi_frame": False},
            paper={"shelf_real": (51.8, 78.7), "tabletop_real": (44.4, 68.5)}),
     Method("stow-latest-member", "STOW, latest-member similarity (public code's rule)", STOWTracker,
            settings={"similarity": "latest"}),
-    Method("minvis", "MinVIS", MinVIS, training=FRAME_LOSSES_ONLY, run="per-frame",
+    Method("minvis", "MinVIS", MinVIS, training=FRAME_LOSSES_ONLY, run="per-frame", requires={"multi_frame": False},
            paper={"shelf_real": (6.3, 21.2), "tabletop_real": (0.7, 0.0), "tabletop_syn": (0.3, 2.6),
                   "tabletop_syn_image": (82.4, 91.8)}),
     Method("mask2former-video", "Mask2Former-video", VideoQueryTracker, "mask2former_video", FRAME_LOSSES_ONLY,
@@ -119,9 +121,27 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
     return run_training(cfg, architecture(cfg.model), resume, progress)
 
 
-def default_method(network: SegmentationNetwork) -> Method:
+def default_method(cfg: ModelConfig) -> Method:
     """The method a network's weights track with when none is named: the first of its architecture."""
-    return next(m for m in METHODS.values() if m.architecture == network.cfg.architecture)
+    return next(m for m in METHODS.values() if m.architecture == cfg.architecture)
+
+
+def check_weights(method: Method, cfg: ModelConfig, weights: str | Path) -> None:
+    """Refuse the weights of a network the method does not track with: another architecture, or one
+    trained without the network settings it requires (stow-single-frame on multi-frame weights)."""
+    pass_run = f"pass the weights of its training run ({' '.join(method.overrides) or 'the config as it is'})"
+    if cfg.architecture != method.architecture:
+        raise ValueError(f"--method {method.name} tracks with {method.architecture} weights, but {weights} holds a "
+                         f"{cfg.architecture} network; {pass_run}")
+    for name, value in method.requires.items():
+        if getattr(cfg, name) != value:
+            raise ValueError(f"--method {method.name} tracks with weights trained with model.{name}={_yaml(value)}, "
+                             f"but {weights} holds a network with model.{name}={_yaml(getattr(cfg, name))}; {pass_run}")
+
+
+def _yaml(value) -> str:
+    """A setting as an override writes it (false, not False)."""
+    return json.dumps(value)
 
 
 def load_tracker(weights: str | Path, device: str | torch.device = "cpu", *, method: str | None = None, **settings):
@@ -129,11 +149,9 @@ def load_tracker(weights: str | Path, device: str | torch.device = "cpu", *, met
     size the network was trained with. Tracker settings: the file's, then the method's, then `settings`."""
     if method is not None and method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    cfg = saved_model_config(weights)
+    chosen_method = METHODS[method] if method is not None else default_method(cfg)
+    check_weights(chosen_method, cfg, weights)
     network = load_network(weights, device)
-    chosen_method = METHODS[method] if method is not None else default_method(network)
-    if network.cfg.architecture != chosen_method.architecture:
-        raise ValueError(f"--method {chosen_method.name} tracks with {chosen_method.architecture} weights, but "
-                         f"{weights} holds a {network.cfg.architecture} network; pass the weights of its training "
-                         f"run ({' '.join(chosen_method.overrides) or 'the config as it is'})")
     values = {**dataclasses.asdict(tracker_settings(weights)), **chosen_method.settings, **settings}
     return chosen_method.tracker(network, input_size(weights), tracker_config(values, "tracker settings"))

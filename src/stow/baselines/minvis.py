@@ -51,8 +51,6 @@ class MinVIS:
 
     def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None):
         check_stow_network(model)
-        if model.cfg.multi_frame:
-            raise ValueError("MinVIS segments frames independently: use weights trained with model.multi_frame=false")
         self.model, self.input_size, self.settings = model.eval(), input_size, settings or TrackerConfig()
 
     @torch.no_grad()
