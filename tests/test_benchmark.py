@@ -18,6 +18,7 @@ from stow.data import ytvis
 from stow.eval.evaluate import evaluate
 from stow.eval.inputs import load_inputs
 from stow.eval.vis_ap import match_tracks, precision_recall_curve, video_ap
+from stow.weights import tracker_settings
 
 TINY = ["model.pretrained=false", "model.hidden_dim=32", "model.num_queries=6", "model.nheads=2",
         "model.dim_feedforward=64", "model.dec_layers=2", "model.mask_dim=16", "model.track_dim=16",
@@ -41,6 +42,8 @@ def test_benchmark_trains_tracks_scores_and_reports_every_method(tabletop_dir, t
         assert {r["video_id"] for r in results} <= {v["id"] for v in gt["videos"]}
         assert method["metrics"] == json.loads(json.dumps(evaluate(gt, results)))  # the real evaluator's figures
         assert method["title"] in report
+    latest = summary["methods"]["stow-latest-member"]["tracker_options"]  # the settings it tracked with, in full
+    assert latest == {**vars(tracker_settings("runs/benchmark/tabletop/stow/weights.safetensors")), "similarity": "latest"}
     stow = summary["methods"]["stow"]["metrics"]
     assert f"| STOW | {100 * stow['video']['AP']:.1f} | {100 * stow['video']['AP50']:.1f} | 55.6 | 81.3 | 49.7 | 75.4 |" \
         in report  # Table 1: ours beside the paper's

@@ -19,7 +19,7 @@ import torch
 from stow.baselines.minvis import MinVIS
 from stow.baselines.sift import SiftTracker
 from stow.baselines.video_queries import VideoQueryTracker
-from stow.config import Config, ModelConfig, tracker_config
+from stow.config import Config, ModelConfig, TrackerConfig, tracker_config
 from stow.model.mask2former_video import Mask2FormerVideo
 from stow.model.stow import STOW, SegmentationNetwork
 from stow.model.vita import VITA
@@ -153,5 +153,10 @@ def load_tracker(weights: str | Path, device: str | torch.device = "cpu", *, met
     chosen_method = METHODS[method] if method is not None else default_method(cfg)
     check_weights(chosen_method, cfg, weights)
     network = load_network(weights, device)
-    values = {**dataclasses.asdict(tracker_settings(weights)), **chosen_method.settings, **settings}
-    return chosen_method.tracker(network, input_size(weights), tracker_config(values, "tracker settings"))
+    return chosen_method.tracker(network, input_size(weights), method_settings(weights, chosen_method, **settings))
+
+
+def method_settings(weights: str | Path, method: Method, **settings) -> TrackerConfig:
+    """The tracker settings `method` runs a weights file with: the file's, then the method's, then `settings`."""
+    values = {**dataclasses.asdict(tracker_settings(weights)), **method.settings, **settings}
+    return tracker_config(values, "tracker settings")

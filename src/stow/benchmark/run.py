@@ -10,6 +10,7 @@ the scene's summary when the config, overrides and data are the same, and replac
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
@@ -22,7 +23,7 @@ from stow.config import Config, load_config
 from stow.data import ytvis
 from stow.eval.evaluate import evaluate
 from stow.fileio import atomic_write_text
-from stow.methods import METHODS, Method, load_tracker, train
+from stow.methods import METHODS, Method, load_tracker, method_settings, train
 from stow.track.run import track_dataset
 from stow.viz import save_png
 
@@ -80,7 +81,8 @@ def score_method(method: Method, weights: Path, test_data: Path, out: Path, prog
     results, record = out / "results.json", out / "record.json"
     gt_path = test_data / "annotations.json"
     gt = ytvis.load(gt_path)
-    made_by = {"weights": _file_hash(weights), "tracker": method.tracker.name, "options": method.settings,
+    settings = dataclasses.asdict(method_settings(weights, method))  # the file's, then the method's, as tracked
+    made_by = {"weights": _file_hash(weights), "tracker": method.tracker.name, "options": settings,
                "test_data": _file_hash(gt_path)}
     if not (results.exists() and record.exists() and json.loads(record.read_text())["made_by"] == made_by):
         tracker = load_tracker(weights, method=method.name)
@@ -90,7 +92,7 @@ def score_method(method: Method, weights: Path, test_data: Path, out: Path, prog
                                               "seconds_per_video": (time.perf_counter() - start) / len(gt["videos"])}))
     metrics = evaluate(gt, results, with_curve=True)
     return {"title": method.title, "run": method.run, "weights": str(weights), "overrides": list(method.overrides),
-            "tracker": method.tracker.name, "tracker_options": method.settings, "paper": method.paper,
+            "tracker": method.tracker.name, "tracker_options": settings, "paper": method.paper,
             "curve": metrics.pop("curve"), "metrics": metrics,
             "seconds_per_video": json.loads(record.read_text())["seconds_per_video"]}
 
