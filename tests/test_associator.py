@@ -64,6 +64,8 @@ def test_two_tokens_never_join_one_trajectory_in_a_frame():
     assert sorted(assoc.step(frame(1, A, unit(1, 0.05, 0)))) == [1, 2]
 
 
-def test_bad_rule_is_refused():
+def test_bad_rule_and_thresholds_are_refused():
     with pytest.raises(ValueError, match="similarity"):
         Associator(similarity="mean")
+    with pytest.raises(ValueError, match="delta_match must be a finite number"):
+        Associator(delta_match=float("nan"))

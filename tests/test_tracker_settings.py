@@ -9,12 +9,18 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import tiny_network, tiny_weights
+from conftest import TINY_NETWORK, tiny_network, tiny_weights
 from safetensors.torch import load_file
 
-from stow.methods import load_tracker
+from stow.baselines.minvis import MinVIS
+from stow.baselines.sift import SiftTracker
+from stow.baselines.video_queries import VideoQueryTracker
+from stow.config import TrackerConfig, load_config
+from stow.methods import METHODS, build_network, load_tracker
+from stow.track.tracker import STOWTracker, TrackingSession
 from stow.weights import save_weights
 
+TINY_VIDEO = TINY_NETWORK + list(METHODS["vita"].overrides) + ["model.object_enc_layers=1", "model.object_dec_layers=1"]
 SCRIPT = Path(__file__).parents[1] / "benchmarks" / "tune_tracker.py"
 
 
@@ -55,3 +61,18 @@ def test_tune_tracker_scores_every_pair_and_writes_the_chosen_one(tmp_path, tabl
     assert (tracker.settings.delta_score, tracker.settings.delta_match) == (0.5, 0.9)
     before, after = load_file(str(weights)), load_file(str(out))
     assert before.keys() == after.keys() and all(torch.equal(before[k], after[k]) for k in before)
+
+
+@pytest.mark.parametrize("bad, error", [({"mask_threshold": 1.5}, "tracker.mask_threshold must be a probability"),
+                                        ({"similarity": "mean"}, "tracker.similarity must be 'max'"),
+                                        ({"delta_score": float("nan")}, "tracker.delta_score must be a finite number"),
+                                        ({"window": 2.5}, "tracker.window must be a whole number")])
+def test_trackers_built_in_code_check_their_settings_as_a_file_s_are(bad, error):
+    """The one check (stow.config.check_tracker) of the config loader and the weights reader runs in
+    every tracker's constructor too, so no tracker starts on settings no file could hold."""
+    settings = TrackerConfig(**bad)
+    stow, video = tiny_network(), build_network(load_config(None, TINY_VIDEO).model)
+    for tracker, network in ((STOWTracker, stow), (TrackingSession, stow), (MinVIS, stow), (SiftTracker, stow),
+                             (VideoQueryTracker, video)):
+        with pytest.raises(ValueError, match=error):
+            tracker(network, (64, 48), settings)

@@ -185,13 +185,15 @@ def model_config(values, where: str) -> ModelConfig:
 def tracker_config(values, where: str) -> TrackerConfig:
     """A TrackerConfig from a mapping (a weights file's metadata), each value checked as in a config file."""
     tracker = _apply(Config(), {"tracker": values}, where).tracker
-    _check_tracker(tracker, where)
+    check_tracker(tracker, where)
     return tracker
 
 
-def _check_tracker(tracker: TrackerConfig, where: str) -> None:
-    if tracker.window < 1:
-        raise ValueError(f"{where}: tracker.window must be at least 1 frame, not {tracker.window}")
+def check_tracker(tracker: TrackerConfig, where: str = "tracker settings") -> None:
+    """Refuse settings no tracker can run with, before any frame is read: the config loader, the weights
+    reader and every tracker call it, so a TrackerConfig built in code is checked as a file's is."""
+    if isinstance(tracker.window, bool) or not isinstance(tracker.window, int) or tracker.window < 1:
+        raise ValueError(f"{where}: tracker.window must be a whole number, at least 1 frame, not {tracker.window!r}")
     for name in ("delta_score", "delta_match"):  # NaN compares false with everything: it would keep or drop every token
         if not math.isfinite(getattr(tracker, name)):
             raise ValueError(f"{where}: tracker.{name} must be a finite number, not {getattr(tracker, name)}")
@@ -226,7 +228,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
             value = raw
         _apply(config, {section: {name: value}}, f"override {item!r}")
     _check_counts(config.train)
-    _check_tracker(config.tracker, "config")
+    check_tracker(config.tracker, "config")
     if config.train.init_encoder and config.train.init_weights:
         raise ValueError("train.init_encoder and train.init_weights both start the encoder; set one of them "
                          "(init_weights starts the whole network)")

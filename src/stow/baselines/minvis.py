@@ -13,7 +13,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from stow.baselines import segment_frames
-from stow.config import TrackerConfig
+from stow.config import TrackerConfig, check_tracker
 from stow.track.readout import object_masks, object_scores
 from stow.track.tracker import check_stow_network
 from stow.track.tracks import Track
@@ -52,6 +52,7 @@ class MinVIS:
     def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None):
         check_stow_network(model)
         self.model, self.input_size, self.settings = model.eval(), input_size, settings or TrackerConfig()
+        check_tracker(self.settings)  # before any frame is read
 
     @torch.no_grad()
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:

@@ -11,7 +11,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
 from stow.baselines import segment_frames
-from stow.config import TrackerConfig
+from stow.config import TrackerConfig, check_tracker
 from stow.track.tracker import check_stow_network, frame_tokens
 from stow.track.tracks import Track
 
@@ -99,6 +99,7 @@ class SiftTracker:
         check_rule(rule)  # fail at construction, not at the first sequence
         check_stow_network(model)
         self.model, self.input_size, self.settings = model.eval(), input_size, settings or TrackerConfig()
+        check_tracker(self.settings)  # before any frame is read
         self.min_matches, self.rule, self.ratio = min_matches, rule, ratio
 
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:

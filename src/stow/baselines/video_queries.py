@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from stow.config import TrackerConfig
+from stow.config import TrackerConfig, check_tracker
 from stow.model.stow import STOW
 from stow.track.readout import object_masks, object_scores
 from stow.track.tracker import sequence_input
@@ -37,6 +37,7 @@ class VideoQueryTracker:
             raise ValueError("video-query tracking needs the weights of a network with video queries "
                              "(Mask2Former-video, VITA), not STOW's")
         self.model, self.input_size, self.settings = model.eval(), input_size, settings or TrackerConfig()
+        check_tracker(self.settings)  # before any frame is read
 
     @torch.no_grad()
     def track(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None) -> list[Track]:

@@ -12,11 +12,12 @@ reproduces that.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+
+from stow.config import TrackerConfig, check_tracker
 
 
 @dataclass
@@ -39,18 +40,11 @@ class Trajectory:
         return float(np.mean([m.score for m in self.members]))
 
 
-def check_thresholds(delta_score: float, delta_match: float) -> None:
-    """NaN compares false with everything, so a NaN threshold would silently keep or drop every token."""
-    for name, value in (("score threshold (delta_score)", delta_score), ("match threshold (delta_match)", delta_match)):
-        if not math.isfinite(value):
-            raise ValueError(f"the {name} must be a finite number, not {value}")
-
-
 class Associator:
-    def __init__(self, delta_score: float = 0.6, delta_match: float = 0.2, similarity: str = "max"):
-        check_thresholds(delta_score, delta_match)
-        if similarity not in ("max", "latest"):
-            raise ValueError(f"similarity must be 'max' (the paper) or 'latest' (the public code), not {similarity!r}")
+    def __init__(self, delta_score: float = TrackerConfig.delta_score, delta_match: float = TrackerConfig.delta_match,
+                 similarity: str = TrackerConfig.similarity):
+        check_tracker(TrackerConfig(delta_score=delta_score, delta_match=delta_match, similarity=similarity),
+                      "associator")
         self.delta_score, self.delta_match, self.similarity = delta_score, delta_match, similarity
         self.trajectories: list[Trajectory] = []
 

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from stow.config import TrackerConfig
+from stow.config import TrackerConfig, check_tracker
 from stow.data.images import network_depth, network_rgb
 from stow.model.stow import STOW, FrameFeatures
-from stow.track.associator import Associator, Token, check_thresholds
+from stow.track.associator import Associator, Token
 from stow.track.readout import mask_probabilities, object_scores
 from stow.track.tracks import Track
 
@@ -129,8 +129,7 @@ class STOWTracker:
     def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None):
         settings = settings or TrackerConfig()
         check_stow_network(model)
-        check_thresholds(settings.delta_score, settings.delta_match)  # before any frame is read
-        check_window(settings.window)
+        check_tracker(settings)
         self.model, self.input_size, self.settings = model.eval(), input_size, settings
 
     @torch.no_grad()
@@ -165,11 +164,6 @@ def associated_tracks(associator: Associator, length: int) -> list[Track]:
     return tracks
 
 
-def check_window(window: int) -> None:
-    if not isinstance(window, int) or window < 1:
-        raise ValueError(f"the multi-frame attention window must be a whole number of frames, at least 1, not {window!r}")
-
-
 class TrackingSession:
     """Online tracking: `step(image)` after each snapshot returns the objects in it with stable ids.
 
@@ -182,7 +176,7 @@ class TrackingSession:
     def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None):
         settings = settings or TrackerConfig()
         check_stow_network(model)
-        check_window(settings.window)
+        check_tracker(settings)
         self.model, self.input_size, self.settings = model.eval(), input_size, settings
         self.associator = Associator(settings.delta_score, settings.delta_match, settings.similarity)
         self.features: deque[FrameFeatures] = deque(maxlen=settings.window)
