@@ -5,6 +5,7 @@ then the command line."""
 from __future__ import annotations
 
 import json
+import re
 
 import cv2
 import pytest
@@ -65,6 +66,14 @@ def test_methods_refuse_weights_trained_without_the_network_settings_they_requir
     single_frame = tiny_weights(tmp_path / "single.safetensors", multi_frame=False)
     for name in ("stow-single-frame", "minvis", "sift", "stow"):
         assert type(load_tracker(single_frame, method=name)) is METHODS[name].tracker
+
+
+def test_stow_track_help_lists_every_method(monkeypatch, capsys):
+    monkeypatch.setenv("COLUMNS", "10000")  # no wrapping, which would break names at their hyphens
+    with pytest.raises(SystemExit):
+        main(["track", "--help"])
+    method_help = next(line for line in capsys.readouterr().out.splitlines() if "one of the registry's methods" in line)
+    assert all(re.search(rf"(?<![\w-]){name}(?![\w-])", method_help) for name in METHODS)
 
 
 def test_tracker_settings_come_from_the_file_then_the_method_then_the_caller(tmp_path):

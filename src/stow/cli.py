@@ -344,9 +344,12 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--depth", help="matching depth PNGs (16-bit millimetres), for RGB-D weights")
     track.add_argument("--data", type=Path, help="track every video of this dataset folder instead")
     track.add_argument("--out", type=Path, required=True)
-    track.add_argument("--method", help="how to track: a method of the registry (stow.methods), e.g. stow, "
-                                        "stow-latest-member, minvis or sift with STOW weights, mask2former-video or "
-                                        "vita with theirs (default: the method of the weights' network)")
+    track.add_argument("--method",  # listed here, not read from stow.methods: building the parser imports no torch
+                       help="how to track, one of the registry's methods (stow.methods): stow or stow-latest-member "
+                            "with STOW weights; stow-single-frame with its own run's (model.multi_frame=false); "
+                            "minvis with the per-frame run's (model.multi_frame=false too); sift with any STOW "
+                            "weights (the per-frame run's in the benchmark); mask2former-video or vita with their "
+                            "own (default: the method of the weights' network)")
     track.add_argument("--delta-score", type=float, help="keep object tokens whose existence score exceeds it "
                                                          "(default: the weights' tracker settings, 0.6 if none)")
     track.add_argument("--delta-match", type=float, help="false-alarm similarity: tokens matching no trajectory "
