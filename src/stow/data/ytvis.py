@@ -72,7 +72,10 @@ def rle_problem(rle) -> str | None:
 
 
 def coco_rle(rle: dict) -> dict:
-    """The form pycocotools' functions take, from a JSON RLE (compressed text or uncompressed counts)."""
+    """The form pycocotools' functions take, from a JSON RLE (compressed text or uncompressed counts);
+    an RLE already in that form (counts as bytes) is returned as it is."""
+    if isinstance(rle["counts"], bytes):
+        return rle
     if isinstance(rle["counts"], list):
         return mask_utils.frPyObjects(rle, *rle["size"])
     return {"size": rle["size"], "counts": rle["counts"].encode("ascii")}

@@ -9,8 +9,6 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from pycocotools import mask as mask_utils
-
 from stow.data import ytvis
 
 
@@ -68,8 +66,8 @@ def mask_of(rle: dict | None) -> Mask | None:
     """A results file's RLE (or None) as a Mask (or None)."""
     if rle is None:
         return None
-    encoded = ytvis.coco_rle(rle)
-    return Mask(encoded, int(mask_utils.area(encoded)), [float(v) for v in mask_utils.toBbox(encoded)])
+    encoded = ytvis.coco_rle(rle)  # converted once: the area and box read this form as it is
+    return Mask(encoded, *ytvis.mask_area_and_box(encoded))
 
 
 def _load(source, kind: str, expected: type):

@@ -11,8 +11,8 @@ the frames where it appears (not COCO's 32^2 and 96^2). A figure with no ground 
 from __future__ import annotations
 
 import numpy as np
-from pycocotools import mask as mask_utils
 
+from stow.data import ytvis
 from stow.eval.inputs import Inputs, Mask, ScoredTrack, load_inputs
 
 IOU_THRESHOLDS = np.linspace(0.5, 0.95, 10)
@@ -27,14 +27,16 @@ def _masks(masks: list[Mask | None], shape: tuple[int, int]) -> np.ndarray:
     out = np.zeros((len(masks), shape[0] * shape[1]))
     for i, mask in enumerate(masks):
         if mask is not None:
-            out[i] = mask_utils.decode(mask.rle).astype(bool).ravel()
+            out[i] = ytvis.decode_mask(mask.rle).ravel()
     return out
 
 
 def sequence_ious(predicted: list[list[Mask | None]], truth: list[list[Mask | None]],
                   shape: tuple[int, int]) -> np.ndarray:
     """IoU over the sequence of each predicted track (rows) with each ground-truth track (columns), from
-    their masks frame by frame."""
+    their masks frame by frame. Its own computation, not pycocotools' per-frame IoU (tracking.py, HOTA's
+    similarity) or COCOeval's (image_ap.py, the official image AP): a sequence's IoU sums intersections
+    and unions over the frames before dividing, which per-frame IoUs cannot give back exactly."""
     inter = np.zeros((len(predicted), len(truth)))
     union = np.zeros_like(inter)
     if inter.size == 0:
