@@ -49,6 +49,15 @@ ARCHITECTURES = {
 FRAME_LOSSES_ONLY = ("model.multi_frame=false", "loss.contrastive_weight=0", "loss.softmax_weight=0")
 
 
+# where each of a method's `paper` figures (AP, AP50) comes from
+PAPER_SOURCES = {
+    "shelf_real": "Table 1: shelf, trained on synthetic data, tested on real data, ResNet-50",
+    "tabletop_real": "Table 1: tabletop, trained on synthetic data, tested on real data, ResNet-50",
+    "tabletop_syn": "appendix table: synthetic tabletop validation set (unseen objects), video AP",
+    "tabletop_syn_image": "appendix table: synthetic tabletop validation set, image AP (UCN for segment-then-track)",
+}
+
+
 @dataclass(frozen=True)
 class Method:
     name: str
@@ -59,7 +68,7 @@ class Method:
     run: str = "stow"  # that run's name: methods that differ only in how they track share one
     settings: dict = field(default_factory=dict)  # tracker settings it fixes, over the weights file's
     requires: dict = field(default_factory=dict)  # network settings (model.*) the weights must have been trained with
-    paper: dict = field(default_factory=dict)  # the paper's figures for it, see PAPER_SOURCES in stow.benchmark.report
+    paper: dict = field(default_factory=dict)  # the paper's figures for it, by PAPER_SOURCES key
 
     @property
     def overrides(self) -> tuple[str, ...]:

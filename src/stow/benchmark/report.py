@@ -10,14 +10,7 @@ from pathlib import Path
 
 from stow.eval.evaluate import percent
 from stow.fileio import atomic_write_text
-from stow.methods import METHODS
-
-PAPER_SOURCES = {  # where each of a method's `paper` figures comes from
-    "shelf_real": "Table 1: shelf, trained on synthetic data, tested on real data, ResNet-50",
-    "tabletop_real": "Table 1: tabletop, trained on synthetic data, tested on real data, ResNet-50",
-    "tabletop_syn": "appendix table: synthetic tabletop validation set (unseen objects), video AP",
-    "tabletop_syn_image": "appendix table: synthetic tabletop validation set, image AP (UCN for segment-then-track)",
-}
+from stow.methods import METHODS, PAPER_SOURCES
 
 SCENES = ("shelf", "tabletop")  # the paper's column order
 TABLE_ONE = ("minvis", "mask2former-video", "vita", "sift", "stow")
