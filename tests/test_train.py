@@ -17,8 +17,8 @@ from conftest import TINY_NETWORK
 from stow.config import load_config
 from stow.config import Config
 from stow.model.stow import STOW
-from stow.methods import build_network, load_network, train
-from stow.train.loop import _optimizer, checkpoint_iteration, lr_factor
+from stow.methods import ARCHITECTURES, build_network, load_network, train
+from stow.train.loop import _optimizer, checkpoint_iteration, lr_factor, run_training
 from stow.train.losses import STOWCriterion
 
 TINY_MODEL = TINY_NETWORK + ["loss.num_points=256", "train.size=[64,48]", "train.frames=3", "train.log_every=1"]
@@ -71,6 +71,14 @@ def test_cpu_bfloat16_trains_close_to_float32_but_not_bit_for_bit(plain_tabletop
                                               f"train.cpu_bfloat16={str(bfloat16).lower()}"]), progress=False)
         first[bfloat16] = float(_rows(out / "log.csv")[0]["total"])
     assert first[True] != first[False] and first[True] == pytest.approx(first[False], rel=0.02)
+
+
+def test_run_training_refuses_an_architecture_the_config_does_not_name(tabletop_dir, tmp_path):
+    cfg = load_config(None, TINY_NETWORK + ["model.architecture=vita", f"train.data={tabletop_dir}",
+                                            f"train.out={tmp_path / 'run'}"])
+    with pytest.raises(ValueError, match="given the stow architecture for a config of model.architecture=vita"):
+        run_training(cfg, ARCHITECTURES["stow"])
+    assert not (tmp_path / "run").exists()
 
 
 def test_lr_schedule_warms_up_then_steps():

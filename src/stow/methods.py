@@ -35,15 +35,16 @@ from stow.weights import input_size, load_weights, saved_model_config, tracker_s
 class Architecture:
     """A network family, as model.architecture names it: its class and the objective that trains it."""
 
+    name: str
     network: type[SegmentationNetwork]
     criterion: type[torch.nn.Module]
 
 
-ARCHITECTURES = {
-    "stow": Architecture(STOW, STOWCriterion),
-    "mask2former_video": Architecture(Mask2FormerVideo, VideoCriterion),
-    "vita": Architecture(VITA, VITACriterion),
-}
+ARCHITECTURES = {a.name: a for a in (
+    Architecture("stow", STOW, STOWCriterion),
+    Architecture("mask2former_video", Mask2FormerVideo, VideoCriterion),
+    Architecture("vita", VITA, VITACriterion),
+)}
 
 # no multi-frame attention and no tracking terms: MinVIS's image model; in VITA, its frame decoder's objective
 FRAME_LOSSES_ONLY = ("model.multi_frame=false", "loss.contrastive_weight=0", "loss.softmax_weight=0")

@@ -257,6 +257,9 @@ def run_training(cfg: Config, architecture, resume: bool = False, progress: bool
     """Train per `cfg` the network of `architecture` (its .network class, built from cfg.model, and its
     .criterion, from cfg.loss: an entry of stow.methods.ARCHITECTURES, through which stow.methods.train
     calls this); returns the path of the final weights file."""
+    if architecture.name != cfg.model.architecture:  # the weights file would name another network than it holds
+        raise ValueError(f"run_training was given the {architecture.name} architecture for a config of "
+                         f"model.architecture={cfg.model.architecture}; train through stow.methods.train")
     rank, world, device = _distributed()
     run = Path(cfg.train.out)
     saved = checkpoint_iteration(run)
