@@ -183,7 +183,7 @@ def _make_sequence(cfg: GenerateConfig, index: int, out: Path, attempt: int) -> 
     (tmp / "rgb").mkdir(parents=True)
     (tmp / "depth").mkdir()
     recording = _record_frames(cfg, scene, video_id, tmp)
-    video = _video_record(cfg, index, scene, recording)
+    video = _video_record(cfg, index, name, video_id, scene, recording)
     annotations = _annotations(cfg, video_id, recording)
     ytvis.write_json_atomic(tmp / "sequence.json", {"video": video, "annotations": annotations})
     shutil.rmtree(final, ignore_errors=True)
@@ -271,9 +271,11 @@ def _frame_record(events, visible: dict, physics: Physics, order: dict[int, int]
     }
 
 
-def _video_record(cfg: GenerateConfig, index: int, scene: Scene, recording: Recording) -> dict:
-    """The sequence's YouTube-VIS video entry, with the camera, room, objects and per-frame events stow adds."""
-    name, video_id, room, appearance = f"{index:05d}", index + 1, scene.room, scene.appearance
+def _video_record(cfg: GenerateConfig, index: int, name: str, video_id: int, scene: Scene,
+                  recording: Recording) -> dict:
+    """The YouTube-VIS video entry of sequence `index` (folder `name`), with the camera, room, objects and
+    per-frame events stow adds."""
+    room, appearance = scene.room, scene.appearance
     rot = camera_frame(room.eye, room.target)
     cam_to_world = np.eye(4)
     cam_to_world[:3, :3], cam_to_world[:3, 3] = rot, room.eye

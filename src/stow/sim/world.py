@@ -234,7 +234,7 @@ def _occluder_xml(rng: np.random.Generator, assets: dict[str, bytes], appearance
 
 
 def compile_world(room: Room, pool: list[ObjectAsset], rng: np.random.Generator, width: int, height: int,
-                appearance: Appearance | None = None) -> mujoco.MjModel:
+                  appearance: Appearance | None = None) -> mujoco.MjModel:
     """Compile the sequence's world: room, occluder, and one parked body per object in `pool`;
     its offscreen buffer holds both the `width` x `height` renders and the coarse visibility ones.
     Without an `appearance` it has the plain look."""

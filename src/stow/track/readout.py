@@ -23,4 +23,3 @@ def mask_probabilities(mask_logits: Tensor, frame_shape: tuple[int, int]) -> Ten
 def object_masks(mask_logits: Tensor, frame_shape: tuple[int, int], threshold: float) -> Tensor:
     """mask_logits [Q, h, w] -> [Q, H, W] bool masks at the frame's shape (H, W): probability above `threshold`."""
     return mask_probabilities(mask_logits, frame_shape) > threshold
-
