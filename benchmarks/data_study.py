@@ -208,7 +208,12 @@ def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: di
     def cells(figures):
         return " | ".join(f"{100 * figures[k]:.1f}" if figures else "not run yet" for k in ("AP50", "AP", "image AP"))
 
-    lines = [f"| arm ({STUDY_ITERATIONS} steps) | data | video AP50 | video AP | image AP |", "|---|---|---|---|---|"]
+    lines = [f"# What limits accuracy: {scene}", "",
+             f"Written by `python benchmarks/data_study.py --scene {scene} --report {path.name}` (in docs/) from the "
+             f"figures in `docs/results/study-{scene}.json`; the arms and the kept weights are scored there by "
+             f"`--arms` and `--steps`. Video AP50, AP and image AP in %, on the 50 held-out sequences (seed 100), "
+             f"the paper's tracker thresholds. Plot: [{path.with_suffix('.png').name}]({path.with_suffix('.png').name}).", "",
+             f"| arm ({STUDY_ITERATIONS} steps) | data | video AP50 | video AP | image AP |", "|---|---|---|---|---|"]
     lines += [f"| {a.name} | {a.what} | {cells(arms[a.name])} |" for a in ARMS]
     lines += ["", "| steps (1,000 sequences, RGB) | video AP50 | video AP | image AP |", "|---|---|---|---|"]
     lines += [f"| {iteration} | {cells(figures)} |" for iteration, figures in sorted(steps.items())]

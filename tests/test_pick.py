@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import distance_transform_edt
 
+from stow import pretrained
 from stow.cli import main
 from stow.benchmark.report import kept_sections
 from stow.robot.grasp import FOOTPRINT, grasp_point
@@ -166,9 +167,10 @@ def test_depth_holes_at_the_point_are_bridged_by_the_plane_and_too_few_readings_
     assert grasp_point(mask, sparse, INTRINSICS, "flat-interior") is None
 
 
-def test_methods_without_weights_say_what_to_pass(capsys):
+def test_methods_without_weights_say_what_to_pass(capsys, tmp_path, monkeypatch):
     with pytest.raises(ValueError, match=r"--weights minvis=FILE .*'per-frame'"):
         resolve_methods("oracle,minvis", "tabletop")
+    monkeypatch.setattr(pretrained, "FOLDER", tmp_path)  # an installation that ships no weights
     with pytest.raises(ValueError, match=r"no shipped shelf weights .*--weights stow=FILE"):
         resolve_methods("stow", "shelf")
     assert main(["pick", "--scene", "shelf", "--method", "stow-no-mfa", "--trials", "1"]) == 1
