@@ -11,6 +11,11 @@ SIZE_HELP = "frame size WIDTHxHEIGHT, e.g. 320x240"
 RENAMED_TRACK_OPTIONS = {"--score-threshold": "--delta-score", "--match-threshold": "--delta-match"}
 
 
+def _renamed_dest(old: str) -> str:
+    """Where argparse keeps a renamed option's value: apart from every live option's."""
+    return "renamed_" + old[2:].replace("-", "_")
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -195,7 +200,7 @@ def cmd_track(args) -> int:
     from stow.track_report import RunReport
 
     for old, new in RENAMED_TRACK_OPTIONS.items():
-        if getattr(args, "renamed_" + old[2:].replace("-", "_")) is not None:
+        if getattr(args, _renamed_dest(old)) is not None:
             raise ValueError(f"{old} is now {new} (stow eval keeps its own --score-threshold)")
     if (args.input is None) == (args.data is None):
         raise ValueError("give either --input (frames of one sequence) or --data (a dataset folder)")
@@ -376,7 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "adds to the page, and a long sequence in full would be too big to open; scores cover all)")
     track.add_argument("--quiet", action="store_true")
     for old in RENAMED_TRACK_OPTIONS:  # hidden: named to say what replaced them, in cmd_track's one error line
-        track.add_argument(old, dest="renamed_" + old[2:].replace("-", "_"), help=argparse.SUPPRESS)
+        track.add_argument(old, dest=_renamed_dest(old), help=argparse.SUPPRESS)
     track.set_defaults(func=cmd_track)
 
     ev = sub.add_parser("eval", help="score a results file: video AP (YouTube-VIS), image AP, HOTA/IDF1")
