@@ -55,12 +55,22 @@ def test_benchmark_trains_tracks_scores_and_reports_every_method(tabletop_dir, t
     assert Path("docs/images/pr-tabletop.png").stat().st_size > 10_000
     assert Path("docs/images/tracks-tabletop.png").stat().st_size > 10_000 and "images/tracks-tabletop.png" in report
     assert "stow generate --scene tabletop --split train" in report  # how the data was made
+    vita = summary["methods"]["vita"]["metrics"]["video"]
+    vita_gap = f"VITA ({100 * (stow['video']['AP'] - vita['AP']):+.1f} / {100 * (stow['video']['AP50'] - vita['AP50']):+.1f})"
+    assert f"- **tabletop:** STOW scores {100 * stow['video']['AP']:.1f} video AP" in report and vita_gap in report
 
     # a rerun reuses every trained run, and another budget is refused rather than mixed in
     weights = sorted(Path("runs/benchmark/tabletop").glob("*/weights.safetensors"))
     assert len(weights) == 5  # stow, stow-single-frame, per-frame (MinVIS and SIFT), mask2former-video, vita
     stamps = [w.stat().st_mtime for w in weights]
+    shipped = "<!-- begin shipped-weights -->\nshipped figures\n<!-- end shipped-weights -->\n"
+    picking = "<!-- begin stow-pick -->\npick figures\n<!-- end stow-pick -->\n"
+    head, table_one = report.split("## Table 1", 1)
+    Path("docs/results.md").write_text(head + shipped + "## Table 1" + table_one + picking)
     assert main(args + ["--config", str(config), "--methods", "stow,vita"]) == 0
+    rewritten = Path("docs/results.md").read_text()  # other commands' sections stay where they were
+    assert rewritten.index("shipped figures") < rewritten.index("## Table 1") < rewritten.index("pick figures")
+    assert rewritten.count("shipped figures") == rewritten.count("pick figures") == 1
     assert [w.stat().st_mtime for w in weights] == stamps
     again = json.loads(Path("docs/results/tabletop.json").read_text())
     assert list(again["methods"]) == list(METHODS)  # a rerun of some methods keeps the others

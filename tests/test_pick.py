@@ -193,4 +193,4 @@ def test_stow_pick_prints_rates_writes_its_files_and_a_report_section_the_benchm
     text = report.read_text()
     assert text.startswith("# Results\n\nbenchmark tables\n") and text.count("## Simulated pick-by-order") == 1
     assert "| oracle | flat interior (ours) | few |" in text
-    assert kept_sections(report) == [text[text.index("<!-- begin stow-pick -->"):].rstrip("\n") + "\n"]
+    assert kept_sections(report) == ([], [text[text.index("<!-- begin stow-pick -->"):].rstrip("\n") + "\n"])

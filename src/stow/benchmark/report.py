@@ -16,6 +16,7 @@ SCENES = ("shelf", "tabletop")  # the paper's column order
 TABLE_ONE = ("minvis", "mask2former-video", "vita", "sift", "stow")
 ABLATION = ("stow-single-frame", "stow", "stow-latest-member")
 IMAGE_TABLE = TABLE_ONE + ("stow-single-frame", "stow-latest-member")
+TABLE_ONE_HEADING = "## Table 1: video AP per scene"
 
 
 def paper(name: str, key: str, index: int) -> str:
@@ -90,7 +91,14 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
                      f"{b['backbone']} backbone, lr {b['lr']:g} (steps at {b['lr_steps']}), seed {b['seed']}.")
     lines.append("")
 
-    lines += ["## Table 1: video AP per scene", ""]
+    lines += ["## Where STOW stands", "",
+              "STOW's video AP in each scene against every other method trained at the same budget, in points of "
+              "video AP / AP50 (ahead: STOW scores more).", ""]
+    lines += [standing(summaries[scene], scene) for scene in scenes if "stow" in summaries[scene]["methods"]]
+    above, below = kept_sections(report)
+    lines += [""] + above
+
+    lines += [TABLE_ONE_HEADING, ""]
     header = ["method"] + [f"{s} {m}" for s in scenes for m in ("AP@all", "AP@0.5")] + \
              [f"paper {s} {m}" for s in SCENES for m in ("AP@all", "AP@0.5")]
     rows = [[_title(summaries, n)] + [_ours(summaries, s, n, "video", m) for s in scenes for m in ("AP", "AP50")]
@@ -157,14 +165,37 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
             lines.append(f"- {m['title']}: run `{m['run']}` (`{' '.join(m['overrides']) or 'the config as it is'}`), "
                          f"tracked by `{m['tracker']}`{' with ' + options if options else ''}.")
         lines.append("")
-    lines += kept_sections(report)
+    lines += below
     report.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(report, "\n".join(lines))
     return report
 
 
-def kept_sections(report: Path) -> list[str]:
-    """Sections other commands write into the report (`stow pick`'s), between <!-- begin NAME --> and
-    <!-- end NAME --> lines: kept as they are when the benchmark rewrites the rest."""
+def standing(summary: dict, scene: str) -> str:
+    """One line: STOW's video AP and AP50 in a scene, and how far ahead of or behind each other method it is."""
+    methods = summary["methods"]
+    own = methods["stow"]["metrics"]["video"]
+
+    def gap(name: str) -> str:
+        other = methods[name]["metrics"]["video"]
+        return (f"{methods[name]['title']} ({100 * (own['AP'] - other['AP']):+.1f} / "
+                f"{100 * (own['AP50'] - other['AP50']):+.1f})")
+
+    others = [n for n in methods if n != "stow"]
+    ahead = [n for n in others if own["AP"] > methods[n]["metrics"]["video"]["AP"]]
+    behind = [n for n in others if n not in ahead]
+    return (f"- **{scene}:** STOW scores {percent(own['AP'])} video AP, {percent(own['AP50'])} AP50. "
+            f"Ahead of {'; '.join(gap(n) for n in ahead) or 'none'}. "
+            f"Level with or behind {'; '.join(gap(n) for n in behind) or 'none'}.")
+
+
+def kept_sections(report: Path) -> tuple[list[str], list[str]]:
+    """Sections other commands write into the report (the shipped weights', `stow pick`'s), between
+    <!-- begin NAME --> and <!-- end NAME --> lines: kept as they are when the benchmark rewrites the
+    rest, those above the old report's Table 1 above the new one, the others at the end."""
     old = report.read_text() if report.is_file() else ""
-    return [m.group(0) + "\n" for m in re.finditer(r"<!-- begin (\S+) -->.*?<!-- end \1 -->", old, re.S)]
+    table_one = old.find(TABLE_ONE_HEADING)  # -1 without one: every section goes to the end
+    above, below = [], []
+    for m in re.finditer(r"<!-- begin (\S+) -->.*?<!-- end \1 -->", old, re.S):
+        (above if m.start() < table_one else below).append(m.group(0) + "\n")
+    return above, below
