@@ -56,7 +56,9 @@ def test_benchmark_trains_tracks_scores_and_reports_every_method(tabletop_dir, t
     assert Path("docs/images/tracks-tabletop.png").stat().st_size > 10_000 and "images/tracks-tabletop.png" in report
     assert "stow generate --scene tabletop --split train" in report  # how the data was made
     vita = summary["methods"]["vita"]["metrics"]["video"]
-    vita_gap = f"VITA ({100 * (stow['video']['AP'] - vita['AP']):+.1f} / {100 * (stow['video']['AP50'] - vita['AP50']):+.1f})"
+    hota = stow["tracking"]["HOTA"] - summary["methods"]["vita"]["metrics"]["tracking"]["HOTA"]
+    vita_gap = (f"VITA ({100 * (stow['video']['AP'] - vita['AP']):+.1f} / "
+                f"{100 * (stow['video']['AP50'] - vita['AP50']):+.1f} / {100 * hota:+.1f})")
     assert f"- **tabletop:** STOW scores {100 * stow['video']['AP']:.1f} video AP" in report and vita_gap in report
 
     # a rerun reuses every trained run, and another budget is refused rather than mixed in

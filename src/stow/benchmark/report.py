@@ -92,8 +92,11 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
     lines.append("")
 
     lines += ["## Where STOW stands", "",
-              "STOW's video AP in each scene against every other method trained at the same budget, in points of "
-              "video AP / AP50 (ahead: STOW scores more).", ""]
+              "STOW in each scene against every other method trained at the same budget, in points of video AP / "
+              "AP50 / HOTA, each list from the highest video AP down (ahead: STOW scores more). AP ranks every track a method reports, "
+              "so trackers that report every query slot as a track (MinVIS, the video-query ones) gain recall at "
+              "low scores that STOW's thresholded read-out gives up; HOTA counts only tracks scoring at least 0.5.",
+              ""]
     lines += [standing(summaries[scene], scene) for scene in scenes if "stow" in summaries[scene]["methods"]]
     above, below = kept_sections(report)
     lines += [""] + above
@@ -176,15 +179,18 @@ def standing(summary: dict, scene: str) -> str:
     methods = summary["methods"]
     own = methods["stow"]["metrics"]["video"]
 
-    def gap(name: str) -> str:
-        other = methods[name]["metrics"]["video"]
-        return (f"{methods[name]['title']} ({100 * (own['AP'] - other['AP']):+.1f} / "
-                f"{100 * (own['AP50'] - other['AP50']):+.1f})")
+    own_hota = methods["stow"]["metrics"]["tracking"]["HOTA"]
 
-    others = [n for n in methods if n != "stow"]
+    def gap(name: str) -> str:
+        other, hota = methods[name]["metrics"]["video"], methods[name]["metrics"]["tracking"]["HOTA"]
+        return (f"{methods[name]['title']} ({100 * (own['AP'] - other['AP']):+.1f} / "
+                f"{100 * (own['AP50'] - other['AP50']):+.1f} / {100 * (own_hota - hota):+.1f})")
+
+    others = sorted((n for n in methods if n != "stow"), key=lambda n: -methods[n]["metrics"]["video"]["AP"])
     ahead = [n for n in others if own["AP"] > methods[n]["metrics"]["video"]["AP"]]
     behind = [n for n in others if n not in ahead]
-    return (f"- **{scene}:** STOW scores {percent(own['AP'])} video AP, {percent(own['AP50'])} AP50. "
+    return (f"- **{scene}:** STOW scores {percent(own['AP'])} video AP, {percent(own['AP50'])} AP50, "
+            f"{percent(own_hota)} HOTA. "
             f"Ahead of {'; '.join(gap(n) for n in ahead) or 'none'}. "
             f"Level with or behind {'; '.join(gap(n) for n in behind) or 'none'}.")
 
