@@ -69,6 +69,7 @@ def test_benchmark_trains_tracks_scores_and_reports_every_method(tabletop_dir, t
     picking = "<!-- begin stow-pick -->\npick figures\n<!-- end stow-pick -->\n"
     head, table_one = report.split("## Table 1", 1)
     Path("docs/results.md").write_text(head + shipped + "## Table 1" + table_one + picking)
+    Path("docs/results/study-tabletop.json").write_text('{"arms": {}}')  # another command's file beside the summaries
     assert main(args + ["--config", str(config), "--methods", "stow,vita"]) == 0
     rewritten = Path("docs/results.md").read_text()  # other commands' sections stay where they were
     assert rewritten.index("shipped figures") < rewritten.index("## Table 1") < rewritten.index("pick figures")

@@ -72,10 +72,11 @@ def plot_curves(summary: dict, path: Path) -> Path:
 
 def write_report(results_dir: Path, report: Path, images: Path) -> Path:
     """Gather every scene's summary in results_dir into `report`, with one PR plot per scene in `images`."""
-    summaries = {p.stem: json.loads(p.read_text()) for p in sorted(Path(results_dir).glob("*.json"))}
+    paths = [Path(results_dir) / f"{scene}.json" for scene in SCENES]  # other files there are other commands'
+    summaries = {p.stem: json.loads(p.read_text()) for p in paths if p.is_file()}
     if not summaries:
         raise FileNotFoundError(f"no benchmark summaries in {results_dir}; run stow benchmark first")
-    scenes = [s for s in SCENES if s in summaries] + [s for s in summaries if s not in SCENES]
+    scenes = list(summaries)
     lines = ["# Results: STOW and the paper's baselines on stow's synthetic data", "",
              "Every number below was written by `stow benchmark` from its files in "
              f"`{Path(results_dir).as_posix()}/`; rerun the commands at the end to remake it. Ours are on the "
