@@ -29,6 +29,11 @@ def _ours(summaries: dict, scene: str, name: str, group: str, metric: str) -> st
     return "-" if method is None else percent(method["metrics"][group][metric])
 
 
+def home_as_tilde(text: str) -> str:
+    """A recorded command with this user's home folder written ~, as a reader would type it."""
+    return text.replace(f"{Path.home()}/", "~/")
+
+
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
     return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + ["| " + " | ".join(r) + " |" for r in rows]
 
@@ -88,7 +93,7 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
     for scene in scenes:
         b = summaries[scene]["budget"]
         lines.append(f"- **Budget, {scene}:** every method trained {b['iterations']} iterations of {b['batch_size']} "
-                     f"sequence x {b['frames']} frames at {b['size'][0]}x{b['size'][1]} ({b['images']} images), "
+                     f"sequence{'s' if b['batch_size'] > 1 else ''} x {b['frames']} frames at {b['size'][0]}x{b['size'][1]} ({b['images']} images), "
                      f"{b['backbone']} backbone, lr {b['lr']:g} (steps at {b['lr_steps']}), seed {b['seed']}.")
     lines.append("")
 
@@ -157,13 +162,13 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
     lines += ["## How each number was made", ""]
     for s in scenes:
         summary = summaries[s]
-        lines += [f"### {s}", "", "```", *summary["commands"]]
-        lines += [summary[k]["command"] for k in ("train_data", "test_data") if "command" in summary[k]]
+        lines += [f"### {s}", "", "```", *map(home_as_tilde, summary["commands"])]
+        lines += [home_as_tilde(summary[k]["command"]) for k in ("train_data", "test_data") if "command" in summary[k]]
         lines += ["```", "",
                   f"Training data: {summary['train_data']['videos']} videos, {summary['train_data']['frames']} frames; "
                   f"test data: {summary['test_data']['videos']} videos, {summary['test_data']['frames']} frames, "
                   f"{summary['test_data']['tracks']} object tracks. Config `{summary['config']}` with "
-                  f"`{' '.join(summary['overrides']) or 'no overrides'}` for every method, then:", ""]
+                  f"`{home_as_tilde(' '.join(summary['overrides'])) or 'no overrides'}` for every method, then:", ""]
         for n, m in summary["methods"].items():
             options = ", ".join(f"{k}={v}" for k, v in m["tracker_options"].items())
             lines.append(f"- {m['title']}: run `{m['run']}` (`{' '.join(m['overrides']) or 'the config as it is'}`), "
