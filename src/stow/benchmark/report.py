@@ -92,16 +92,18 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
              "attention), is in [method.md](method.md#baselines-srcstowbaselines-srcstowmodel).", ""]
     for scene in scenes:
         b = summaries[scene]["budget"]
-        lines.append(f"- **Budget, {scene}:** every method trained {b['iterations']} iterations of {b['batch_size']} "
-                     f"sequence{'s' if b['batch_size'] > 1 else ''} x {b['frames']} frames at {b['size'][0]}x{b['size'][1]} ({b['images']} images), "
+        sequences = f"{b['batch_size']} sequence{'s' if b['batch_size'] > 1 else ''}"
+        lines.append(f"- **Budget, {scene}:** every method trained {b['iterations']} iterations of {sequences} "
+                     f"x {b['frames']} frames at {b['size'][0]}x{b['size'][1]} ({b['images']} images), "
                      f"{b['backbone']} backbone, lr {b['lr']:g} (steps at {b['lr_steps']}), seed {b['seed']}.")
     lines.append("")
 
     lines += ["## Where STOW stands", "",
               "STOW in each scene against every other method trained at the same budget, in points of video AP / "
-              "AP50 / HOTA, each list from the highest video AP down (ahead: STOW scores more). AP ranks every track a method reports, "
-              "so trackers that report every query slot as a track (MinVIS, the video-query ones) gain recall at "
-              "low scores that STOW's thresholded read-out gives up; HOTA counts only tracks scoring at least 0.5.",
+              "AP50 / HOTA, each list from the highest video AP down (ahead: STOW scores more). AP ranks every "
+              "track a method reports, so trackers that report every query slot as a track (MinVIS, the "
+              "video-query ones) gain recall at low scores that STOW's thresholded read-out gives up; HOTA counts "
+              "only tracks scoring at least 0.5.",
               ""]
     lines += [standing(summaries[scene], scene) for scene in scenes if "stow" in summaries[scene]["methods"]]
     above, below = kept_sections(report)
@@ -181,11 +183,9 @@ def write_report(results_dir: Path, report: Path, images: Path) -> Path:
 
 
 def standing(summary: dict, scene: str) -> str:
-    """One line: STOW's video AP and AP50 in a scene, and how far ahead of or behind each other method it is."""
+    """One line: STOW's video AP, AP50 and HOTA in a scene, and how far ahead of or behind each other method it is."""
     methods = summary["methods"]
-    own = methods["stow"]["metrics"]["video"]
-
-    own_hota = methods["stow"]["metrics"]["tracking"]["HOTA"]
+    own, own_hota = methods["stow"]["metrics"]["video"], methods["stow"]["metrics"]["tracking"]["HOTA"]
 
     def gap(name: str) -> str:
         other, hota = methods[name]["metrics"]["video"], methods[name]["metrics"]["tracking"]["HOTA"]
