@@ -99,6 +99,7 @@ def main() -> None:
     tracker = load_tracker(weights)
     videos = ytvis.load(args.data / "annotations.json")["videos"][:args.videos + 1]  # the first warms up
     sequences = [[read_rgb(args.data / name) for name in v["file_names"]] for v in videos]
+    tracked(tracker, sequences[0])  # the default tracker's warm-up, as each variant's below
     print(f"# {weights}, {args.threads} threads, {len(sequences) - 1} videos of {args.data}\n")
     print("| variant | seconds per sequence (default) | seconds (variant) | videos with the same ids | "
           "min mask IoU | median mask IoU | masks below 0.99 |")
