@@ -1,4 +1,5 @@
-"""Atomic file writes: readers (and a rerun after a crash) see the old file or the new one, never half."""
+"""Atomic file writes: readers (and a rerun after a crash) see the old file or the new one, never half;
+and paths as a report records them."""
 
 from __future__ import annotations
 
@@ -50,3 +51,8 @@ def replace_folder(path: str | Path, write: Callable[[Path], None]) -> Path:
         raise
     shutil.rmtree(old, ignore_errors=True)
     return path
+
+
+def home_as_tilde(text: str) -> str:
+    """A recorded command or path with this user's home folder written ~, as a reader would type it."""
+    return text.replace(f"{Path.home()}/", "~/")

@@ -9,7 +9,7 @@ import re
 from pathlib import Path
 
 from stow.eval.evaluate import percent
-from stow.fileio import atomic_write_text
+from stow.fileio import atomic_write_text, home_as_tilde
 from stow.methods import METHODS, PAPER_SOURCES
 
 SCENES = ("shelf", "tabletop")  # the paper's column order
@@ -27,11 +27,6 @@ def paper(name: str, key: str, index: int) -> str:
 def _ours(summaries: dict, scene: str, name: str, group: str, metric: str) -> str:
     method = summaries.get(scene, {}).get("methods", {}).get(name)
     return "-" if method is None else percent(method["metrics"][group][metric])
-
-
-def home_as_tilde(text: str) -> str:
-    """A recorded command with this user's home folder written ~, as a reader would type it."""
-    return text.replace(f"{Path.home()}/", "~/")
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:

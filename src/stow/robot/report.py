@@ -8,12 +8,11 @@ import os
 import re
 from pathlib import Path
 
-from stow.fileio import atomic_write_text
+from stow.fileio import atomic_write_text, home_as_tilde
 from stow.methods import METHODS
 from stow.robot.outcome import OUTCOMES
 
 BEGIN, END = "<!-- begin stow-pick -->", "<!-- end stow-pick -->"
-SCENES = ("shelf", "tabletop")
 RULE_TITLES = {"centre": "mask centre (paper)", "flat-interior": "flat interior (ours)"}
 
 
@@ -38,8 +37,7 @@ def pick_section(summaries: dict[str, dict], report: Path, results_dir: Path) ->
              "snapshots; on the table the generator's own protocol, 10 objects in 15 snapshots). Intervals are "
              "95% Wilson score intervals. The paper's real-robot figures (shelf, 82 trials, mask centre) are "
              "74.4% for STOW, 46.3% for VITA and 40.2% for UCN + SIFT.", ""]
-    for scene in [s for s in SCENES if s in summaries] + [s for s in summaries if s not in SCENES]:
-        summary = summaries[scene]
+    for scene, summary in summaries.items():  # files in name order: shelf, then tabletop
         lines += [f"### {scene}", "",
                   "| method | grasp point | level | success (95% interval) | trials | " + " | ".join(OUTCOMES[1:])
                   + " | why grasps failed |", "|---|---|---|---|---|" + "---|" * len(OUTCOMES)]
@@ -52,7 +50,7 @@ def pick_section(summaries: dict[str, dict], report: Path, results_dir: Path) ->
                     lines.append(f"| {name} | {RULE_TITLES.get(rule, rule)} | {level} | {_percent(r['rate'])}% "
                                  f"({_percent(low)}-{_percent(high)}) | {r['trials']} | "
                                  + " | ".join(str(r["outcomes"][o]) for o in OUTCOMES[1:]) + f" | {causes or '-'} |")
-        weights = [f"{n}: `{m['weights']}`" for n, m in summary["methods"].items() if m["weights"]]
+        weights = [f"{n}: `{home_as_tilde(m['weights'])}`" for n, m in summary["methods"].items() if m["weights"]]
         missing = [n for n in METHODS if n not in summary["methods"]]
         picture = Path(summary["picture"])
         lines += ["", f"Weights: {'; '.join(weights) or 'none (ground truth only)'}. "
@@ -63,7 +61,7 @@ def pick_section(summaries: dict[str, dict], report: Path, results_dir: Path) ->
                   f"![{scene} pick trial]({Path(os.path.relpath(picture, report.parent)).as_posix()})", "",
                   "Trial 0 of the last level: the requested object when placed and in the last snapshot, the last "
                   "depth image; then per method its mask with the mask centre (red x) and the flat-interior point "
-                  "(green +), and the scene after each pick.", "", "```", summary["command"], "```", ""]
+                  "(green +), and the scene after each pick.", "", "```", home_as_tilde(summary["command"]), "```", ""]
     return lines + [END]
 
 
