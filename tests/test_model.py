@@ -118,12 +118,18 @@ def test_folded_frozen_batch_norm_equals_conv_then_norm_in_value_and_gradient(gr
     assert torch.allclose(folded, plain, atol=1e-5) and torch.allclose(grad_folded, grad_plain, rtol=1e-4, atol=1e-4)
 
 
-def test_normalisation_is_imagenet_on_rgb_and_leaves_depth():
-    rgb = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1).expand(1, 3, 4, 5)
-    depth = torch.full((1, 1, 4, 5), 1.25)
+def test_normalisation_is_imagenet_on_rgb_and_depth_relative_to_the_frame():
+    rgb = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1).expand(2, 3, 4, 5)
+    depth = torch.full((2, 1, 4, 5), 1.25)
+    depth[0, 0, 0, :2] = 1.15  # an object 10 cm above its table, 20 cm below the frame's mean
+    depth[0, 0, 0, 2] = 0.0  # no reading
+    depth[0, 0, 1, 0] = 3.0  # the far wall, beyond the clamp
+    depth[1] += 0.5  # the same flat table, the camera 50 cm further back
     out = normalise_images(torch.cat([rgb, depth], dim=1))
-    torch.testing.assert_close(out[:, :3], torch.zeros(1, 3, 4, 5))
-    assert torch.equal(out[:, 3:], depth)
+    torch.testing.assert_close(out[:, :3], torch.zeros(2, 3, 4, 5))
+    mean = (1.25 * 16 + 1.15 * 2 + 3.0) / 19
+    torch.testing.assert_close(out[0, 3, 0, :3], torch.tensor([(1.15 - mean) / 0.05] * 2 + [0.0]))
+    assert out[0, 3, 1, 0] == 8.0 and torch.equal(out[1, 3], torch.zeros(4, 5))
     white = normalise_images(torch.ones(1, 3, 1, 1)).flatten()
     torch.testing.assert_close(white, (1 - torch.tensor([0.485, 0.456, 0.406])) / torch.tensor([0.229, 0.224, 0.225]))
 

@@ -133,6 +133,12 @@ def test_optimizer_groups_follow_the_recipe():
     assert group_of(head)["lr"] == cfg.train.lr and group_of(head)["weight_decay"] == 0.05
     assert sum(len(g["params"]) for g in optimizer.param_groups) == len(list(model.parameters())) + 1
 
+    cfg.model.in_channels = 4  # the first convolution's depth weights start at zero: it learns at the full rate
+    model = STOW.from_config(cfg.model)
+    optimizer = _optimizer(model, criterion, cfg.train)
+    first, second = [p for p in model.backbone.parameters() if p.ndim == 4][:2]
+    assert group_of(first)["lr"] == cfg.train.lr and group_of(second)["lr"] == cfg.train.lr * cfg.train.backbone_lr_factor
+
 
 def test_two_cpu_processes_train_with_ddp(tabletop_dir, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

@@ -198,12 +198,14 @@ def load_checkpoint(run: Path, step: TrainingStep, optimizer, scheduler, scaler)
 
 def _optimizer(model: SegmentationNetwork, criterion: torch.nn.Module, cfg) -> torch.optim.AdamW:
     """AdamW with the backbone at a lower learning rate, and no weight decay on norms, biases,
-    embeddings and the learnable temperature."""
+    embeddings and the learnable temperature. An RGB-D network's first convolution learns at the
+    full rate: its depth weights start at zero and have everything to learn."""
     groups: dict[tuple[bool, bool], list] = {}
     named = [(f"model.{n}", p) for n, p in model.named_parameters()] + [(f"criterion.{n}", p) for n, p in criterion.named_parameters()]
+    full_rate = f"model.backbone.{model.backbone.first_conv}" if model.cfg.in_channels == 4 else None
     for name, p in named:
         if p.requires_grad:
-            key = (name.startswith("model.backbone."), p.ndim <= 1 or any(tag in name for tag in NO_DECAY))
+            key = (name.startswith("model.backbone.") and name != full_rate, p.ndim <= 1 or any(tag in name for tag in NO_DECAY))
             groups.setdefault(key, []).append(p)
     return torch.optim.AdamW(
         [{"params": params, "lr": cfg.lr * (cfg.backbone_lr_factor if backbone else 1.0),
