@@ -31,7 +31,10 @@ def normalise_images(images: Tensor) -> Tensor:
     """RGB in [0, 1] to ImageNet statistics; a depth channel (metres, 0 = no reading) to relative_depth."""
     mean = images.new_tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
     std = images.new_tensor(IMAGENET_STD).view(1, 3, 1, 1)
-    return torch.cat([(images[:, :3] - mean) / std, relative_depth(images[:, 3:])], dim=1)
+    rgb = (images[:, :3] - mean) / std
+    if images.shape[1] == 3:  # no depth: no empty-channel operations in every call, nor in an exported graph
+        return rgb
+    return torch.cat([rgb, relative_depth(images[:, 3:])], dim=1)
 
 
 def relative_depth(depth: Tensor) -> Tensor:
