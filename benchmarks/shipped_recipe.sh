@@ -11,6 +11,8 @@
 # file it produced: STOW_CONTINUE=src/stow/pretrained/tabletop-rgb.safetensors. The whole network
 # starts from that file (train.init_weights) and trains the iterations left of the recipe, with
 # the learning-rate drop at the same total iteration; only the optimiser's moments start afresh.
+# A larger STOW_ITERATIONS carries a finished file on, e.g. an RGB file with depth (the shipped RGB-D
+# files: STOW_CONTINUE=RGB-FILE STOW_ITERATIONS=22000 benchmarks/shipped_recipe.sh tabletop rgbd).
 #
 # To start a run from another run's weights instead of ImageNet (the shelf from the tabletop file,
 # RGB-D from its RGB sibling: the depth channel's first-layer weights start at zero), set
@@ -18,8 +20,8 @@
 #
 # Environment: STOW_DATA (default ~/stow-data), STOW_RUNS (default ~/stow-runs), STOW_WORKERS
 # (generation processes, default 2), STOW_ITERATIONS (default 20000 tabletop, 12000 shelf),
-# STOW_THREADS (torch threads for training, default 1: one core trains, the other stays free for
-# generation or a second run, and no thread waits on a busy core).
+# STOW_THREADS (torch threads for training and the final scoring, default 1: one core works, the
+# other stays free for generation or a second run, and no thread waits on a busy core).
 set -euo pipefail
 scene=${1:?usage: shipped_recipe.sh tabletop|shelf rgb|rgbd}
 modality=${2:?usage: shipped_recipe.sh tabletop|shelf rgb|rgbd}
@@ -57,5 +59,5 @@ fi
 OMP_NUM_THREADS=${STOW_THREADS:-1} stow train --config "$here/configs/cpu-$scene.yaml" --resume \
   train.data="$train_data" train.val_data="$test_data" train.out="$run" model.in_channels=$channels "${start[@]}"
 
-python "$here/benchmarks/evaluate_weights.py" --weights "$run/weights.safetensors" --data "$test_data" \
+OMP_NUM_THREADS=${STOW_THREADS:-1} python "$here/benchmarks/evaluate_weights.py" --weights "$run/weights.safetensors" --data "$test_data" \
   --sheet "$run/tracked.png" | tee "$run/scores.txt"

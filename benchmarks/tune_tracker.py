@@ -6,7 +6,7 @@ decodes every validation video once, then associates the tokens under each (delt
 delta_match) of a grid and scores the tracks with the video AP of `stow eval`. The validation set
 must not be the test set the figures are reported on: use another seed, e.g.
 
-    stow generate --scene tabletop --split test --sequences 20 --seed 200 --out VAL
+    stow generate --scene tabletop --split test --sequences 50 --seed 200 --out VAL
     python benchmarks/tune_tracker.py --weights W --data VAL --write W
 
 `--write` stores the best pair (by video AP50, then AP) in the file's tracker settings, which

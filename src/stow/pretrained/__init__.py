@@ -1,7 +1,7 @@
 """Weights shipped with stow, trained only on stow's own procedural (MIT) data; see docs/weights.md.
 
 A registry maps each (scene, RGB or RGB-D) to the file in this folder that serves it, so one file
-may serve several keys. Not every listed file ships yet: `shipped()` says which are present.
+may serve several keys. `shipped()` says which listed files this installation holds.
 """
 
 from __future__ import annotations
@@ -20,8 +20,9 @@ FILES = {  # (scene, depth) -> file name in FOLDER
 # The lowest video AP50 each shipped file may score in tests/test_pretrained.py (two fresh
 # 6-frame sequences of its scene), set well under its measured figure; a new file needs a line.
 MIN_VIDEO_AP50 = {
-    "tabletop-rgb.safetensors": 0.25,  # measured 0.625 on the 50 realistic 15-frame test sequences
-    "shelf-rgb.safetensors": 0.3,  # measured 0.855 on the 50 realistic 5-frame test sequences
+    "tabletop-rgb.safetensors": 0.25,  # measured 0.710 on the 50 realistic 15-frame test sequences
+    "shelf-rgb.safetensors": 0.3,  # measured 0.847 on the 50 realistic 5-frame test sequences
+    "shelf-rgbd.safetensors": 0.3,  # measured 0.853 on the same
 }
 
 
