@@ -17,11 +17,12 @@ case $scene in tabletop) frames=15 ;; shelf) frames=5 ;; *) echo "scene must be 
 case $modality in rgb|rgbd) ;; *) echo "modality must be rgb or rgbd" >&2; exit 2 ;; esac
 data=${STOW_DATA:-$HOME/stow-data}
 here=$(cd "$(dirname "$0")/.." && pwd)
-val=$data/$scene-val-realistic-seed200-50
+val_sequences=50
+val=$data/$scene-val-realistic-seed200-$val_sequences
 test=$data/$scene-test-realistic-seed100-50
 [ -f "$test/annotations.json" ] || { echo "$test is missing: run benchmarks/shipped_recipe.sh $scene $modality first" >&2; exit 2; }
 
-stow generate --scene "$scene" --split test --sequences 50 --frames $frames --size 320x240 --seed 200 \
+stow generate --scene "$scene" --split test --sequences $val_sequences --frames $frames --size 320x240 --seed 200 \
   --out "$val" --workers "${STOW_WORKERS:-1}"
 shipped=$here/src/stow/pretrained/$scene-$modality.safetensors
 python "$here/benchmarks/tune_tracker.py" --weights "$weights" --data "$val" --write "$shipped" \

@@ -11,8 +11,8 @@
 # file it produced: STOW_CONTINUE=src/stow/pretrained/tabletop-rgb.safetensors. The whole network
 # starts from that file (train.init_weights) and trains the iterations left of the recipe, with
 # the learning-rate drop at the same total iteration; only the optimiser's moments start afresh.
-# A larger STOW_ITERATIONS carries a finished file on, e.g. an RGB file with depth (the shipped RGB-D
-# files: STOW_CONTINUE=RGB-FILE STOW_ITERATIONS=22000 benchmarks/shipped_recipe.sh tabletop rgbd).
+# A larger STOW_ITERATIONS carries a file on past its recipe, e.g. an RGB file with depth (the shipped
+# shelf RGB-D file: STOW_CONTINUE=RGB-FILE STOW_ITERATIONS=10000 benchmarks/shipped_recipe.sh shelf rgbd).
 #
 # To start a run from another run's weights instead of ImageNet (the shelf from the tabletop file,
 # RGB-D from its RGB sibling: the depth channel's first-layer weights start at zero), set
@@ -30,6 +30,7 @@ case $modality in rgb) channels=3 ;; rgbd) channels=4 ;; *) echo "modality must 
 data=${STOW_DATA:-$HOME/stow-data}
 runs=${STOW_RUNS:-$HOME/stow-runs}
 workers=${STOW_WORKERS:-2}
+threads=${STOW_THREADS:-1}
 if [ "$scene" = tabletop ]; then iterations=${STOW_ITERATIONS:-20000}; else iterations=${STOW_ITERATIONS:-12000}; fi
 here=$(cd "$(dirname "$0")/.." && pwd)
 
@@ -56,8 +57,8 @@ print(m.get('trained_iterations', m.get('iteration', 0)))" "$STOW_CONTINUE")
   start=(train.init_weights="$(realpath "$STOW_CONTINUE")" train.iterations=$left train.lr_steps="[$((drop > 0 ? drop : 0))]"
          train.warmup_iters=100)
 fi
-OMP_NUM_THREADS=${STOW_THREADS:-1} stow train --config "$here/configs/cpu-$scene.yaml" --resume \
+OMP_NUM_THREADS=$threads stow train --config "$here/configs/cpu-$scene.yaml" --resume \
   train.data="$train_data" train.val_data="$test_data" train.out="$run" model.in_channels=$channels "${start[@]}"
 
-OMP_NUM_THREADS=${STOW_THREADS:-1} python "$here/benchmarks/evaluate_weights.py" --weights "$run/weights.safetensors" --data "$test_data" \
+OMP_NUM_THREADS=$threads python "$here/benchmarks/evaluate_weights.py" --weights "$run/weights.safetensors" --data "$test_data" \
   --sheet "$run/tracked.png" | tee "$run/scores.txt"
