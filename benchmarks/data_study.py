@@ -16,6 +16,10 @@ weights have had (their `trained_iterations`), also across a recipe run carried 
     python benchmarks/data_study.py --scene tabletop --arms size-60 size-250 plain-250
     python benchmarks/data_study.py --scene tabletop --report docs/study-tabletop.md   # recorded figures only
 
+Depth is also measured where it ships: `--pair RGB-RUN RGBD-RUN` scores two carried-on recipe runs
+that differ only in the network's input (shipped_recipe.sh's STOW_CONTINUE, the same file and
+iterations for `rgb` and `rgbd`), as the shipped RGB-D files are made.
+
 Tracking and scoring use `stow track`'s tracker and `stow eval`'s metrics.
 """
 
@@ -109,11 +113,11 @@ def record_path(scene: str) -> Path:
 def read_record(scene: str) -> dict:
     path = record_path(scene)
     record = json.loads(path.read_text()) if path.is_file() else {}
-    return {"arms": record.get("arms", {}), "steps": record.get("steps", {})}
+    return {section: record.get(section, {}) for section in ("arms", "steps", "depth")}
 
 
 def write_record(scene: str, section: str, key: str, figures: dict) -> None:
-    """Add one arm's or one step's figures to the study's record in the repository."""
+    """Add one arm's, one step's or one depth pair's figures to the study's record in the repository."""
     from stow.data import ytvis
 
     record = read_record(scene)
@@ -162,6 +166,28 @@ def arm_weights(arm: Arm, args: argparse.Namespace) -> Path | None:
     return weights
 
 
+def depth_pair(rgb_run: Path, rgbd_run: Path) -> tuple[str, str]:
+    """The key and description of two run folders that differ in the network's input alone."""
+    import yaml
+
+    rgb, rgbd = (yaml.safe_load((run / "config.yaml").read_text()) for run in (rgb_run, rgbd_run))
+    if (rgb["model"]["in_channels"], rgbd["model"]["in_channels"]) != (3, 4):
+        raise SystemExit(f"--pair takes an RGB run, then an RGB-D one: {rgb_run} and {rgbd_run} are not")
+    for config in (rgb, rgbd):
+        config["model"].pop("in_channels"), config["train"].pop("out")
+    if rgb != rgbd:
+        differ = sorted(f"{part}.{key}" for part in rgb for key in rgb[part] if rgb[part][key] != rgbd[part].get(key))
+        raise SystemExit(f"{rgb_run} and {rgbd_run} differ in more than depth: {differ}")
+    start, t = Path(rgb["train"].get("init_weights") or "ImageNet").stem, rgb["train"]
+    drops = [step for step in t["lr_steps"] if step < t["iterations"]]
+    rates, lr = [], t["lr"]
+    for begin, end in zip([0, *drops], [*drops, t["iterations"]]):
+        if end > begin:
+            rates.append(f"{end - begin:,} at {lr:.0e}".replace("e-0", "e-"))
+        lr *= t["lr_gamma"]
+    return f"{start}+{t['iterations']}", f"{start}, then {', then '.join(rates)}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", choices=["tabletop", "shelf"], default="tabletop")
@@ -170,6 +196,8 @@ def main() -> None:
     parser.add_argument("--data-root", type=Path, default=Path.home() / "stow-data")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--steps", action="store_true", help="also score the weights the RGB recipe run keeps")
+    parser.add_argument("--pair", nargs=2, type=Path, metavar=("RGB_RUN", "RGBD_RUN"),
+                        help="score two recipe run folders that differ only in depth")
     parser.add_argument("--report", type=Path, help="write the recorded figures as a markdown table and a plot beside it")
     args = parser.parse_args()
     args.runs, args.data_root = args.runs.expanduser(), args.data_root.expanduser()
@@ -177,7 +205,7 @@ def main() -> None:
     unknown = [a for a in args.arms if a not in by_name]
     if unknown:
         raise SystemExit(f"unknown arms {unknown}; choose from {list(by_name)}")
-    if args.arms or args.steps:
+    if args.arms or args.steps or args.pair:
         test = ensure_dataset(args.data_root, args.scene, "test", args.workers)
     for name in args.arms:
         weights = arm_weights(by_name[name], args)
@@ -192,14 +220,22 @@ def main() -> None:
             figures = score(weights, test)
             write_record(args.scene, "steps", str(iterations), figures)
             print("steps", iterations, figures, flush=True)
+    if args.pair:
+        key, what = depth_pair(*(run.expanduser() for run in args.pair))
+        figures = {"what": what, **{mod: score(run.expanduser() / "weights.safetensors", test)
+                                    for mod, run in zip(("rgb", "rgbd"), args.pair)}}
+        write_record(args.scene, "depth", key, figures)
+        print("depth", key, figures, flush=True)
     if args.report:
         record = read_record(args.scene)
         write_report(args.report, args.scene, {a.name: record["arms"].get(a.name) for a in ARMS},
-                     {int(k): v for k, v in record["steps"].items()})
+                     {int(k): v for k, v in record["steps"].items()}, record["depth"])
 
 
-def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: dict[int, dict]) -> None:
-    """A markdown table of every arm and of the long run's kept weights, and a plot of both."""
+def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: dict[int, dict],
+                 depth: dict[str, dict]) -> None:
+    """Markdown tables of the arms, of the long run's kept weights and of the depth pairs (those with
+    figures), and a plot of the first two."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -208,17 +244,29 @@ def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: di
     def cells(figures):
         return " | ".join(f"{100 * figures[k]:.1f}" if figures else "not run yet" for k in ("AP50", "AP", "image AP"))
 
+    plotted = any(arms.values()) or bool(steps)  # a scene studied for depth alone has no curves
+    plot = path.with_suffix(".png").name
     lines = [f"# What limits accuracy: {scene}", "",
              f"Written by `python benchmarks/data_study.py --scene {scene} --report {path.name}` (in docs/) from the "
              f"figures in `docs/results/study-{scene}.json`; the arms and the kept weights are scored there by "
-             f"`--arms` and `--steps`. Video AP50, AP and image AP in %, on the 50 held-out sequences (seed 100), "
-             f"the paper's tracker thresholds. Plot: [{path.with_suffix('.png').name}]({path.with_suffix('.png').name}).", "",
-             f"| arm ({STUDY_ITERATIONS} steps) | data | video AP50 | video AP | image AP |", "|---|---|---|---|---|"]
-    lines += [f"| {a.name} | {a.what} | {cells(arms[a.name])} |" for a in ARMS]
-    lines += ["", "| steps (1,000 sequences, RGB) | video AP50 | video AP | image AP |", "|---|---|---|---|"]
-    lines += [f"| {iteration} | {cells(figures)} |" for iteration, figures in sorted(steps.items())]
+             f"`--arms`, `--steps` and `--pair`. Video AP50, AP and image AP in %, on the 50 held-out sequences (seed 100), "
+             f"the paper's tracker thresholds." + (f" Plot: [{plot}]({plot})." if plotted else "")]
+    if any(arms.values()):
+        lines += ["", f"| arm ({STUDY_ITERATIONS} steps) | data | video AP50 | video AP | image AP |", "|---|---|---|---|---|"]
+        lines += [f"| {a.name} | {a.what} | {cells(arms[a.name])} |" for a in ARMS]
+    if steps:
+        lines += ["", "| steps (1,000 sequences, RGB) | video AP50 | video AP | image AP |", "|---|---|---|---|"]
+        lines += [f"| {iteration} | {cells(figures)} |" for iteration, figures in sorted(steps.items())]
+    if depth:
+        lines += ["", "Depth where it ships: the same weights carried on with the same data and iterations, once "
+                  "RGB and once RGB-D (the depth channel's first-layer weights start at zero).", "",
+                  "| start, then iterations at each learning rate | RGB: video AP50 | AP | image AP "
+                  "| RGB-D: video AP50 | AP | image AP |", "|---|---|---|---|---|---|---|"]
+        lines += [f"| {pair['what']} | {cells(pair['rgb'])} | {cells(pair['rgbd'])} |" for pair in depth.values()]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n")
+    if not plotted:
+        return
     figure, (by_size, by_steps) = plt.subplots(1, 2, figsize=(9, 3.4))
     sizes = [(int(n.split("-")[1]), arms[n]) for n in ("size-60", "size-250", "size-1000") if arms[n]]
     by_size.plot([n for n, _ in sizes], [100 * f["AP50"] for _, f in sizes], "o-", label="RGB, realistic look")

@@ -1,5 +1,5 @@
 """`stow generate` locks its output folder: a second live writer is refused with the holder's pid,
-and the lock of a killed writer is taken over."""
+the lock of a killed writer is taken over, and a finished dataset is read without the lock."""
 
 from __future__ import annotations
 
@@ -65,3 +65,24 @@ def test_two_concurrent_generates_give_one_dataset_and_one_refusal(tmp_path):
     winner_seed = (3, 4)[codes.index(0)]
     assert json.loads((out / "dataset.json").read_text())["config"]["seed"] == winner_seed
     assert check_dataset(out, progress=False).videos == 2
+
+
+def test_a_finished_dataset_is_read_while_another_job_holds_its_lock(tmp_path, capsys):
+    out = tmp_path / "data"
+    args = ["generate", "--scene", "tabletop", "--sequences", "2", "--frames", "2", "--size", "48x36", "--quiet",
+            "--out", str(out)]
+    assert main(args) == 0
+    written = (out / "annotations.json").stat().st_mtime_ns
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert main(args) == 0, capsys.readouterr().err
+        assert (out / "annotations.json").stat().st_mtime_ns == written  # read, not made again
+        assert main([a if a != "2" else "3" for a in args]) == 1  # other arguments: the lock, then their refusal
+        assert f"is being written by another stow process (pid {holder.pid}" in capsys.readouterr().err
+        (out / "videos" / "00001" / "sequence.json").unlink()  # a sequence lost: unfinished, so it needs the lock
+        assert main(args) == 1
+    finally:
+        os.kill(holder.pid, signal.SIGKILL)
+        holder.wait()
+    assert main(args) == 0 and check_dataset(out, progress=False).videos == 2

@@ -20,7 +20,7 @@ FILES = {  # (scene, depth) -> file name in FOLDER
 # The lowest video AP50 each shipped file may score in tests/test_pretrained.py (two fresh
 # 6-frame sequences of its scene), set well under its measured figure; a new file needs a line.
 MIN_VIDEO_AP50 = {
-    "tabletop-rgb.safetensors": 0.25,  # measured 0.710 on the 50 realistic 15-frame test sequences
+    "tabletop-rgb.safetensors": 0.25,  # measured 0.691 on the 50 realistic 15-frame test sequences
     "shelf-rgb.safetensors": 0.3,  # measured 0.847 on the 50 realistic 5-frame test sequences
     "shelf-rgbd.safetensors": 0.3,  # measured 0.853 on the same
 }

@@ -344,13 +344,30 @@ def shard_indices(sequences: int, shard: tuple[int, int]) -> list[int]:
     return [k for k in range(sequences) if k % n == i]
 
 
+def _manifest(cfg: GenerateConfig, shard: tuple[int, int]) -> dict:
+    return {"format": FORMAT, "config": cfg.to_dict(), "shard": list(shard)}
+
+
+def _recorded_manifest(out: Path) -> dict:
+    old = ytvis.load(out / "dataset.json")
+    old["config"] = _with_look(old["config"])
+    return old
+
+
+def _finished(cfg: GenerateConfig, out: Path, indices: list[int], shard: tuple[int, int]) -> bool:
+    """Whether `out` already holds this dataset whole. Such a rerun reads it without the lock, so two
+    jobs that start together on one finished dataset (two training runs of a recipe) do not refuse each other."""
+    if not ((out / "dataset.json").is_file() and (out / "annotations.json").is_file()):
+        return False
+    return _recorded_manifest(out) == _manifest(cfg, shard) and all(
+        (out / "videos" / f"{k:05d}" / "sequence.json").exists() for k in indices)
+
+
 def _check_or_write_manifest(cfg: GenerateConfig, out: Path, shard: tuple[int, int]) -> None:
-    manifest = {"format": FORMAT, "config": cfg.to_dict(), "shard": list(shard)}
+    manifest = _manifest(cfg, shard)
     path = out / "dataset.json"
     if path.exists():
-        old = ytvis.load(path)
-        old["config"] = _with_look(old["config"])
-        if old != manifest:
+        if _recorded_manifest(out) != manifest:
             raise ValueError(
                 f"{out} already holds a dataset made with other arguments ({path}); "
                 "rerun with the same arguments to resume, or choose another --out"
@@ -391,6 +408,8 @@ def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int,
     out = Path(out)
     indices = shard_indices(cfg.sequences, shard)
     _objects(cfg)
+    if _finished(cfg, out, indices, shard):
+        return out / "annotations.json"
     out.mkdir(parents=True, exist_ok=True)
     with folder_lock(out):  # a second run into this folder would mix its sequences in
         _check_or_write_manifest(cfg, out, shard)
