@@ -174,7 +174,8 @@ def depth_pair(rgb_run: Path, rgbd_run: Path) -> tuple[str, str]:
     if (rgb["model"]["in_channels"], rgbd["model"]["in_channels"]) != (3, 4):
         raise SystemExit(f"--pair takes an RGB run, then an RGB-D one: {rgb_run} and {rgbd_run} are not")
     for config in (rgb, rgbd):
-        config["model"].pop("in_channels"), config["train"].pop("out")
+        del config["model"]["in_channels"]
+        del config["train"]["out"]
     if rgb != rgbd:
         differ = sorted(f"{part}.{key}" for part in rgb for key in rgb[part] if rgb[part][key] != rgbd[part].get(key))
         raise SystemExit(f"{rgb_run} and {rgbd_run} differ in more than depth: {differ}")
