@@ -202,6 +202,7 @@ def main() -> None:
     parser.add_argument("--report", type=Path, help="write the recorded figures as a markdown table and a plot beside it")
     args = parser.parse_args()
     args.runs, args.data_root = args.runs.expanduser(), args.data_root.expanduser()
+    args.pair = [run.expanduser() for run in args.pair or ()]
     by_name = {a.name: a for a in ARMS}
     unknown = [a for a in args.arms if a not in by_name]
     if unknown:
@@ -222,8 +223,8 @@ def main() -> None:
             write_record(args.scene, "steps", str(iterations), figures)
             print("steps", iterations, figures, flush=True)
     if args.pair:
-        key, what = depth_pair(*(run.expanduser() for run in args.pair))
-        figures = {"what": what, **{mod: score(run.expanduser() / "weights.safetensors", test)
+        key, what = depth_pair(*args.pair)
+        figures = {"what": what, **{mod: score(run / "weights.safetensors", test)
                                     for mod, run in zip(("rgb", "rgbd"), args.pair)}}
         write_record(args.scene, "depth", key, figures)
         print("depth", key, figures, flush=True)

@@ -344,6 +344,11 @@ def shard_indices(sequences: int, shard: tuple[int, int]) -> list[int]:
     return [k for k in range(sequences) if k % n == i]
 
 
+def _sequence_record(out: Path, k: int) -> Path:
+    """Sequence k's record; sequence folders are renamed into place whole, so it exists once k is made."""
+    return out / "videos" / f"{k:05d}" / "sequence.json"
+
+
 def _manifest(cfg: GenerateConfig, shard: tuple[int, int]) -> dict:
     return {"format": FORMAT, "config": cfg.to_dict(), "shard": list(shard)}
 
@@ -360,7 +365,7 @@ def _finished(cfg: GenerateConfig, out: Path, indices: list[int], shard: tuple[i
     if not ((out / "dataset.json").is_file() and (out / "annotations.json").is_file()):
         return False
     return _recorded_manifest(out) == _manifest(cfg, shard) and all(
-        (out / "videos" / f"{k:05d}" / "sequence.json").exists() for k in indices)
+        _sequence_record(out, k).exists() for k in indices)
 
 
 def _check_or_write_manifest(cfg: GenerateConfig, out: Path, shard: tuple[int, int]) -> None:
@@ -384,7 +389,7 @@ def write_annotations(out: Path, indices: list[int], info: dict) -> Path:
     """Join the finished sequences' records into out/annotations.json."""
     videos, annotations = [], []
     for k in indices:
-        record = ytvis.load(out / "videos" / f"{k:05d}" / "sequence.json")
+        record = ytvis.load(_sequence_record(out, k))
         videos.append(record["video"])
         annotations += record["annotations"]
     path = out / "annotations.json"
@@ -415,7 +420,7 @@ def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int,
         _check_or_write_manifest(cfg, out, shard)
         for stale in (out / "videos").glob(".tmp-*"):
             shutil.rmtree(stale, ignore_errors=True)
-        missing = [k for k in indices if not (out / "videos" / f"{k:05d}" / "sequence.json").exists()]
+        missing = [k for k in indices if not _sequence_record(out, k).exists()]
         bar = tqdm(total=len(indices), initial=len(indices) - len(missing), unit="seq", disable=not progress,
                    desc=f"{cfg.scene}/{cfg.split}")
         start, frames_done = time.perf_counter(), 0
