@@ -113,7 +113,7 @@ def record_path(scene: str) -> Path:
 def read_record(scene: str) -> dict:
     path = record_path(scene)
     record = json.loads(path.read_text()) if path.is_file() else {}
-    return {section: record.get(section, {}) for section in ("arms", "steps", "depth")}
+    return {section: record.get(section, {}) for section in ("arms", "steps", "steps-rgbd", "depth")}
 
 
 def write_record(scene: str, section: str, key: str, figures: dict) -> None:
@@ -122,17 +122,34 @@ def write_record(scene: str, section: str, key: str, figures: dict) -> None:
 
     record = read_record(scene)
     record[section][key] = figures
-    record["steps"] = dict(sorted(record["steps"].items(), key=lambda item: int(item[0])))
+    for steps in ("steps", "steps-rgbd"):
+        record[steps] = dict(sorted(record[steps].items(), key=lambda item: int(item[0])))
     ytvis.write_json_atomic(record_path(scene), record)
 
 
+def run_end(folder: Path) -> int | None:
+    """The iteration a recipe run folder trains to, counting a carried-on part (SCENE-MODALITY-from-K)
+    from K; None without its config."""
+    import yaml
+
+    config = folder / "config.yaml"
+    if not config.is_file():
+        return None
+    start = int(folder.name.rsplit("-from-", 1)[1]) if "-from-" in folder.name else 0
+    return start + yaml.safe_load(config.read_text())["train"]["iterations"]
+
+
 def kept_weights(args: argparse.Namespace, modality: str) -> dict[int, Path]:
-    """The weights a shipped-recipe run keeps, by the iterations they have had, over the run and any
-    carried-on part of it (folders SCENE-MODALITY and SCENE-MODALITY-from-K)."""
+    """The weights a shipped-recipe run keeps, by the iterations they have had, over the run
+    (folder SCENE-MODALITY) and the parts that carried it on to its end (SCENE-MODALITY-from-K). A
+    part carried on past that end (STOW_ITERATIONS) warmed its learning rate up again at K, so it is
+    another schedule, not more steps of this one."""
     from stow.weights import read_metadata
 
     shipped = args.runs / "shipped"
-    folders = [shipped / f"{args.scene}-{modality}", *shipped.glob(f"{args.scene}-{modality}-from-*")]
+    run = shipped / f"{args.scene}-{modality}"
+    end = run_end(run)
+    folders = [run, *(part for part in shipped.glob(f"{args.scene}-{modality}-from-*") if end and run_end(part) == end)]
     kept = {}
     for weights in sorted(w for folder in folders for w in (folder / "weights").glob("*.safetensors")):
         metadata = read_metadata(weights)
@@ -196,7 +213,7 @@ def main() -> None:
     parser.add_argument("--runs", type=Path, default=Path.home() / "stow-runs")
     parser.add_argument("--data-root", type=Path, default=Path.home() / "stow-data")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--steps", action="store_true", help="also score the weights the RGB recipe run keeps")
+    parser.add_argument("--steps", action="store_true", help="also score the weights the RGB and RGB-D recipe runs keep")
     parser.add_argument("--pair", nargs=2, type=Path, metavar=("RGB_RUN", "RGBD_RUN"),
                         help="score two recipe run folders that differ only in depth")
     parser.add_argument("--report", type=Path, help="write the recorded figures as a markdown table and a plot beside it")
@@ -218,10 +235,11 @@ def main() -> None:
         write_record(args.scene, "arms", name, figures)
         print(name, figures, flush=True)
     if args.steps:
-        for iterations, weights in kept_weights(args, "rgb").items():
-            figures = score(weights, test)
-            write_record(args.scene, "steps", str(iterations), figures)
-            print("steps", iterations, figures, flush=True)
+        for modality, section in (("rgb", "steps"), ("rgbd", "steps-rgbd")):
+            for iterations, weights in kept_weights(args, modality).items():
+                figures = score(weights, test)
+                write_record(args.scene, section, str(iterations), figures)
+                print(section, iterations, figures, flush=True)
     if args.pair:
         key, what = depth_pair(*args.pair)
         figures = {"what": what, **{mod: score(run / "weights.safetensors", test)
@@ -231,13 +249,14 @@ def main() -> None:
     if args.report:
         record = read_record(args.scene)
         write_report(args.report, args.scene, {a.name: record["arms"].get(a.name) for a in ARMS},
-                     {int(k): v for k, v in record["steps"].items()}, record["depth"])
+                     {int(k): v for k, v in record["steps"].items()},
+                     {int(k): v for k, v in record["steps-rgbd"].items()}, record["depth"])
 
 
 def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: dict[int, dict],
-                 depth: dict[str, dict]) -> None:
-    """Markdown tables of the arms, of the long run's kept weights and of the depth pairs (those with
-    figures), and a plot of the first two."""
+                 steps_rgbd: dict[int, dict], depth: dict[str, dict]) -> None:
+    """Markdown tables of the arms, of the long runs' kept weights (RGB, and RGB-D beside it) and of
+    the depth pairs (those with figures), and a plot of the first two."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -246,7 +265,7 @@ def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: di
     def cells(figures):
         return " | ".join(f"{100 * figures[k]:.1f}" if figures else "not run yet" for k in ("AP50", "AP", "image AP"))
 
-    plotted = any(arms.values()) or bool(steps)  # a scene studied for depth alone has no curves
+    plotted = any(arms.values()) or bool(steps) or bool(steps_rgbd)  # a scene studied for depth alone has none
     plot = path.with_suffix(".png").name
     lines = [f"# What limits accuracy: {scene}", "",
              f"Written by `python benchmarks/data_study.py --scene {scene} --report {path.name}` (in docs/) from the "
@@ -256,7 +275,12 @@ def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: di
     if any(arms.values()):
         lines += ["", f"| arm ({STUDY_ITERATIONS} steps) | data | video AP50 | video AP | image AP |", "|---|---|---|---|---|"]
         lines += [f"| {a.name} | {a.what} | {cells(arms[a.name])} |" for a in ARMS]
-    if steps:
+    if steps_rgbd:
+        lines += ["", "| steps (1,000 sequences) | RGB: video AP50 | AP | image AP | RGB-D: video AP50 | AP | image AP |",
+                  "|---|---|---|---|---|---|---|"]
+        lines += [f"| {iteration} | {cells(steps.get(iteration))} | {cells(steps_rgbd.get(iteration))} |"
+                  for iteration in sorted(steps.keys() | steps_rgbd.keys())]
+    elif steps:
         lines += ["", "| steps (1,000 sequences, RGB) | video AP50 | video AP | image AP |", "|---|---|---|---|"]
         lines += [f"| {iteration} | {cells(figures)} |" for iteration, figures in sorted(steps.items())]
     if depth:
@@ -277,8 +301,11 @@ def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: di
             by_size.plot([int(name.split("-")[1])], [100 * arms[name]["AP50"]], marker, label=label)
     by_size.set(xscale="log", xlabel="training sequences", ylabel="video AP50 (%)", title=f"{STUDY_ITERATIONS} steps")
     by_size.legend(fontsize=8)
-    by_steps.plot(sorted(steps), [100 * steps[i]["AP50"] for i in sorted(steps)], "o-")
-    by_steps.set(xlabel="training steps (thousands)", ylabel="video AP50 (%)", title="1,000 sequences, RGB")
+    for curve, marker, label in ((steps, "o-", "RGB"), (steps_rgbd, "^-", "RGB-D")):
+        if curve:
+            by_steps.plot(sorted(curve), [100 * curve[i]["AP50"] for i in sorted(curve)], marker, label=label)
+    by_steps.set(xlabel="training steps (thousands)", ylabel="video AP50 (%)", title="1,000 sequences")
+    by_steps.legend(fontsize=8)
     by_steps.xaxis.set_major_formatter(lambda steps, _: f"{steps / 1000:g}")
     figure.suptitle(f"{scene}: video AP50 on 50 held-out sequences")
     figure.tight_layout()

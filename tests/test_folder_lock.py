@@ -72,11 +72,14 @@ def test_a_finished_dataset_is_read_while_another_job_holds_its_lock(tmp_path, c
     args = ["generate", "--scene", "tabletop", "--sequences", "2", "--frames", "2", "--size", "48x36", "--quiet",
             "--out", str(out)]
     assert main(args) == 0
+    assert capsys.readouterr().out.startswith("wrote ")
     written = (out / "annotations.json").stat().st_mtime_ns
     holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "locked"
-        assert main(args) == 0, capsys.readouterr().err
+        assert main(args) == 0
+        said = capsys.readouterr()
+        assert said.out.strip() == f"{out} already holds this dataset whole: nothing written", said.err
         assert (out / "annotations.json").stat().st_mtime_ns == written  # read, not made again
         assert main([a if a != "2" else "3" for a in args]) == 1  # other arguments: the lock, then their refusal
         assert f"is being written by another stow process (pid {holder.pid}" in capsys.readouterr().err

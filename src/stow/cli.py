@@ -81,10 +81,12 @@ def _generate_config(args):
 
 
 def cmd_generate(args) -> int:
-    from stow.sim.generate import generate
+    from stow.sim.generate import dataset_complete, generate
 
-    path = generate(_generate_config(args), args.out, workers=args.workers, shard=args.shard, progress=not args.quiet)
-    print(f"wrote {path}")
+    cfg = _generate_config(args)
+    complete = dataset_complete(cfg, args.out, args.shard)
+    path = generate(cfg, args.out, workers=args.workers, shard=args.shard, progress=not args.quiet)
+    print(f"{path.parent} already holds this dataset whole: nothing written" if complete else f"wrote {path}")
     return 0
 
 

@@ -359,13 +359,15 @@ def _recorded_manifest(out: Path) -> dict:
     return old
 
 
-def _finished(cfg: GenerateConfig, out: Path, indices: list[int], shard: tuple[int, int]) -> bool:
-    """Whether `out` already holds this dataset whole. Such a rerun reads it without the lock, so two
-    jobs that start together on one finished dataset (two training runs of a recipe) do not refuse each other."""
+def dataset_complete(cfg: GenerateConfig, out: Path, shard: tuple[int, int] = (0, 1)) -> bool:
+    """Whether `out` already holds this dataset (this shard's part of it) whole. Such a rerun reads it
+    without the lock, so two jobs that start together on one finished dataset (two training runs of a
+    recipe) do not refuse each other."""
+    out = Path(out)
     if not ((out / "dataset.json").is_file() and (out / "annotations.json").is_file()):
         return False
     return _recorded_manifest(out) == _manifest(cfg, shard) and all(
-        _sequence_record(out, k).exists() for k in indices)
+        _sequence_record(out, k).exists() for k in shard_indices(cfg.sequences, shard))
 
 
 def _check_or_write_manifest(cfg: GenerateConfig, out: Path, shard: tuple[int, int]) -> None:
@@ -413,7 +415,7 @@ def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int,
     out = Path(out)
     indices = shard_indices(cfg.sequences, shard)
     _objects(cfg)
-    if _finished(cfg, out, indices, shard):
+    if dataset_complete(cfg, out, shard):
         return out / "annotations.json"
     out.mkdir(parents=True, exist_ok=True)
     with folder_lock(out):  # a second run into this folder would mix its sequences in
