@@ -5,8 +5,8 @@ Every arm is the CPU default config (`configs/cpu-SCENE.yaml`) trained from Imag
 number of steps at a constant learning rate, differing only in its data or input. The 1,000-sequence
 arms are the shipped recipe's own long runs (benchmarks/shipped_recipe.sh), read at that step from
 the weights they keep every 2,000 iterations (their learning rate drops only at 90% of the run);
-those kept weights also give accuracy against steps. The 1,000-sequence training set and the test
-set are the recipe's (run it first); the plain-look set is generated here when missing. Runs resume
+those kept weights also give accuracy against steps, RGB and RGB-D. The 1,000-sequence training set
+and the test set are the recipe's (run it first); the plain-look set is generated here when missing. Runs resume
 where they stopped, and each weights file is scored once. Its figures go into
 docs/results/study-SCENE.json, in the repository, so that they outlive the machine that made them and
 the study runs a few arms at a time, across sessions and machines. Steps count every iteration the
