@@ -34,6 +34,7 @@ FRAMES = {"tabletop": 15, "shelf": 5}
 REPOSITORY = Path(__file__).resolve().parents[1]
 CONFIGS = REPOSITORY / "configs"
 STUDY_ITERATIONS = 4000
+RECIPE_ITERATIONS = {"tabletop": 20000, "shelf": 12000}  # benchmarks/shipped_recipe.sh's defaults
 
 
 @dataclass(frozen=True)
@@ -143,13 +144,14 @@ def kept_weights(args: argparse.Namespace, modality: str) -> dict[int, Path]:
     """The weights a shipped-recipe run keeps, by the iterations they have had, over the run
     (folder SCENE-MODALITY) and the parts that carried it on to its end (SCENE-MODALITY-from-K). A
     part carried on past that end (STOW_ITERATIONS) warmed its learning rate up again at K, so it is
-    another schedule, not more steps of this one."""
+    another schedule, not more steps of this one. A part that ends where the run does is taken to
+    continue it."""
     from stow.weights import read_metadata
 
     shipped = args.runs / "shipped"
     run = shipped / f"{args.scene}-{modality}"
-    end = run_end(run)
-    folders = [run, *(part for part in shipped.glob(f"{args.scene}-{modality}-from-*") if end and run_end(part) == end)]
+    end = run_end(run) or RECIPE_ITERATIONS[args.scene]  # a machine that lost the run keeps only its parts
+    folders = [run, *(part for part in shipped.glob(f"{args.scene}-{modality}-from-*") if run_end(part) == end)]
     kept = {}
     for weights in sorted(w for folder in folders for w in (folder / "weights").glob("*.safetensors")):
         metadata = read_metadata(weights)
@@ -305,7 +307,8 @@ def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: di
         if curve:
             by_steps.plot(sorted(curve), [100 * curve[i]["AP50"] for i in sorted(curve)], marker, label=label)
     by_steps.set(xlabel="training steps (thousands)", ylabel="video AP50 (%)", title="1,000 sequences")
-    by_steps.legend(fontsize=8)
+    if steps or steps_rgbd:
+        by_steps.legend(fontsize=8)
     by_steps.xaxis.set_major_formatter(lambda steps, _: f"{steps / 1000:g}")
     figure.suptitle(f"{scene}: video AP50 on 50 held-out sequences")
     figure.tight_layout()

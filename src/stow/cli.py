@@ -86,7 +86,8 @@ def cmd_generate(args) -> int:
     cfg = _generate_config(args)
     complete = dataset_complete(cfg, args.out, args.shard)
     path = generate(cfg, args.out, workers=args.workers, shard=args.shard, progress=not args.quiet)
-    print(f"{path.parent} already holds this dataset whole: nothing written" if complete else f"wrote {path}")
+    whole = "this dataset" if args.shard == (0, 1) else f"shard {args.shard[0]}/{args.shard[1]} of this dataset"
+    print(f"{path.parent} already holds {whole} whole: nothing written" if complete else f"wrote {path}")
     return 0
 
 
