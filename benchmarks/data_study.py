@@ -35,6 +35,7 @@ REPOSITORY = Path(__file__).resolve().parents[1]
 CONFIGS = REPOSITORY / "configs"
 STUDY_ITERATIONS = 4000
 RECIPE_ITERATIONS = {"tabletop": 20000, "shelf": 12000}  # benchmarks/shipped_recipe.sh's defaults
+STEPS = {"RGB": ("rgb", "steps"), "RGB-D": ("rgbd", "steps-rgbd")}  # label: (recipe modality, record section)
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,8 @@ def record_path(scene: str) -> Path:
 def read_record(scene: str) -> dict:
     path = record_path(scene)
     record = json.loads(path.read_text()) if path.is_file() else {}
-    return {section: record.get(section, {}) for section in ("arms", "steps", "steps-rgbd", "depth")}
+    sections = ("arms", *(section for _, section in STEPS.values()), "depth")
+    return {section: record.get(section, {}) for section in sections}
 
 
 def write_record(scene: str, section: str, key: str, figures: dict) -> None:
@@ -123,7 +125,7 @@ def write_record(scene: str, section: str, key: str, figures: dict) -> None:
 
     record = read_record(scene)
     record[section][key] = figures
-    for steps in ("steps", "steps-rgbd"):
+    for _, steps in STEPS.values():
         record[steps] = dict(sorted(record[steps].items(), key=lambda item: int(item[0])))
     ytvis.write_json_atomic(record_path(scene), record)
 
@@ -237,7 +239,7 @@ def main() -> None:
         write_record(args.scene, "arms", name, figures)
         print(name, figures, flush=True)
     if args.steps:
-        for modality, section in (("rgb", "steps"), ("rgbd", "steps-rgbd")):
+        for modality, section in STEPS.values():
             for iterations, weights in kept_weights(args, modality).items():
                 figures = score(weights, test)
                 write_record(args.scene, section, str(iterations), figures)
@@ -251,14 +253,14 @@ def main() -> None:
     if args.report:
         record = read_record(args.scene)
         write_report(args.report, args.scene, {a.name: record["arms"].get(a.name) for a in ARMS},
-                     {int(k): v for k, v in record["steps"].items()},
-                     {int(k): v for k, v in record["steps-rgbd"].items()}, record["depth"])
+                     {label: {int(k): v for k, v in record[section].items()} for label, (_, section) in STEPS.items()},
+                     record["depth"])
 
 
-def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: dict[int, dict],
-                 steps_rgbd: dict[int, dict], depth: dict[str, dict]) -> None:
-    """Markdown tables of the arms, of the long runs' kept weights (RGB, and RGB-D beside it) and of
-    the depth pairs (those with figures), and a plot of the first two."""
+def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: dict[str, dict[int, dict]],
+                 depth: dict[str, dict]) -> None:
+    """Markdown tables of the arms, of the long runs' kept weights (`steps`: by label, RGB and RGB-D,
+    side by side) and of the depth pairs (those with figures), and a plot of the first two."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -267,7 +269,8 @@ def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: di
     def cells(figures):
         return " | ".join(f"{100 * figures[k]:.1f}" if figures else "not run yet" for k in ("AP50", "AP", "image AP"))
 
-    plotted = any(arms.values()) or bool(steps) or bool(steps_rgbd)  # a scene studied for depth alone has none
+    curves = {label: curve for label, curve in steps.items() if curve}
+    plotted = any(arms.values()) or bool(curves)  # a scene studied for depth alone has none
     plot = path.with_suffix(".png").name
     lines = [f"# What limits accuracy: {scene}", "",
              f"Written by `python benchmarks/data_study.py --scene {scene} --report {path.name}` (in docs/) from the "
@@ -277,14 +280,11 @@ def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: di
     if any(arms.values()):
         lines += ["", f"| arm ({STUDY_ITERATIONS} steps) | data | video AP50 | video AP | image AP |", "|---|---|---|---|---|"]
         lines += [f"| {a.name} | {a.what} | {cells(arms[a.name])} |" for a in ARMS]
-    if steps_rgbd:
-        lines += ["", "| steps (1,000 sequences) | RGB: video AP50 | AP | image AP | RGB-D: video AP50 | AP | image AP |",
-                  "|---|---|---|---|---|---|---|"]
-        lines += [f"| {iteration} | {cells(steps.get(iteration))} | {cells(steps_rgbd.get(iteration))} |"
-                  for iteration in sorted(steps.keys() | steps_rgbd.keys())]
-    elif steps:
-        lines += ["", "| steps (1,000 sequences, RGB) | video AP50 | video AP | image AP |", "|---|---|---|---|"]
-        lines += [f"| {iteration} | {cells(figures)} |" for iteration, figures in sorted(steps.items())]
+    if curves:
+        lines += ["", "| steps (1,000 sequences) | " + " | ".join(f"{label}: video AP50 | AP | image AP" for label in curves)
+                  + " |", "|---|" + "---|---|---|" * len(curves)]
+        lines += [f"| {iteration} | " + " | ".join(cells(curve.get(iteration)) for curve in curves.values()) + " |"
+                  for iteration in sorted(set().union(*curves.values()))]
     if depth:
         lines += ["", "Depth where it ships: the same weights carried on with the same data and iterations, once "
                   "RGB and once RGB-D (the depth channel's first-layer weights start at zero).", "",
@@ -303,11 +303,10 @@ def write_report(path: Path, scene: str, arms: dict[str, dict | None], steps: di
             by_size.plot([int(name.split("-")[1])], [100 * arms[name]["AP50"]], marker, label=label)
     by_size.set(xscale="log", xlabel="training sequences", ylabel="video AP50 (%)", title=f"{STUDY_ITERATIONS} steps")
     by_size.legend(fontsize=8)
-    for curve, marker, label in ((steps, "o-", "RGB"), (steps_rgbd, "^-", "RGB-D")):
-        if curve:
-            by_steps.plot(sorted(curve), [100 * curve[i]["AP50"] for i in sorted(curve)], marker, label=label)
+    for (label, curve), marker in zip(curves.items(), ("o-", "^-")):
+        by_steps.plot(sorted(curve), [100 * curve[i]["AP50"] for i in sorted(curve)], marker, label=label)
     by_steps.set(xlabel="training steps (thousands)", ylabel="video AP50 (%)", title="1,000 sequences")
-    if steps or steps_rgbd:
+    if curves:
         by_steps.legend(fontsize=8)
     by_steps.xaxis.set_major_formatter(lambda steps, _: f"{steps / 1000:g}")
     figure.suptitle(f"{scene}: video AP50 on 50 held-out sequences")
