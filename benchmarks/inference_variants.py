@@ -4,13 +4,20 @@ issue 11) to be worth its speed.
 
 - bf16-encoder: the backbone and pixel decoder under CPU bfloat16 autocast (AMX where the CPU has it);
 - bf16-output-conv: only the pixel decoder's stride-4 3x3 convolution, its costliest layer, in bfloat16;
+- bf16-network: the whole network (encoder and decoder) under bfloat16 autocast, the precision
+  stow's CPU configs train in where the CPU computes it natively (train.cpu_bfloat16);
 - compiled-encoder: the encoder through torch.compile (inductor, frozen weights), still float32.
 
 Each video of the test set is tracked by the default tracker and by each variant, alternated, in
 one process; seconds are wall clock per sequence (median over videos; the first, warm-up call of
 each is left out, and the compiled variant's compile time is reported apart).
 
+A variant that changes masks or ids is still worth it if it is shown to raise accuracy: `--score`
+tracks every video of DATA with the default tracker and with each bfloat16 variant and scores each
+as `stow eval` does (results files in --out).
+
     python benchmarks/inference_variants.py --data DATA [--videos 5] [--threads 2] [--weights W]
+    python benchmarks/inference_variants.py --data DATA --score [--out /tmp/stow-variants] [--weights W]
 """
 
 from __future__ import annotations
@@ -27,9 +34,11 @@ import torch.nn.functional as F
 
 from stow.data import ytvis
 from stow.data.images import read_rgb
+from stow.eval.evaluate import evaluate
 from stow.methods import load_tracker
 from stow.model.stow import FrameFeatures
 from stow.pretrained import shipped_weights
+from stow.track.run import read_video, results_entries
 
 
 @contextlib.contextmanager
@@ -59,6 +68,36 @@ def bf16_output_conv(model):
         del conv.forward
 
 
+def as_float(value):
+    """`value` (a tensor, or dicts and lists of them) with its bfloat16 tensors as float32, for the read-out."""
+    if isinstance(value, torch.Tensor):
+        return value.float() if value.is_floating_point() else value
+    if isinstance(value, dict):
+        return {k: as_float(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(as_float(v) for v in value)
+    return value
+
+
+@contextlib.contextmanager
+def bf16_network(model):
+    plain_encode, plain_decode = model.encode, model.decode
+
+    def encode(images):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return plain_encode(images)
+
+    def decode(*args, **kwargs):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return as_float(plain_decode(*args, **kwargs))
+
+    model.encode, model.decode = encode, decode
+    try:
+        yield
+    finally:
+        del model.encode, model.decode
+
+
 @contextlib.contextmanager
 def compiled_encoder(model):
     import torch._inductor.config as inductor
@@ -71,7 +110,9 @@ def compiled_encoder(model):
         del model.encode
 
 
-VARIANTS = {"bf16-encoder": bf16_encoder, "bf16-output-conv": bf16_output_conv, "compiled-encoder": compiled_encoder}
+VARIANTS = {"bf16-encoder": bf16_encoder, "bf16-output-conv": bf16_output_conv, "bf16-network": bf16_network,
+            "compiled-encoder": compiled_encoder}
+CHANGES_MASKS = ("bf16-encoder", "bf16-output-conv", "bf16-network")  # float32 gives today's masks: nothing to score
 
 
 def tracked(tracker, images) -> tuple[dict, float]:
@@ -87,16 +128,45 @@ def agreement(expected: dict, got: dict) -> tuple[bool, list[float]]:
     return expected.keys() == got.keys(), ious
 
 
+def score(tracker, data: Path, out: Path) -> dict:
+    """`stow eval`'s figures for `tracker` over every video of `data`; the results file goes to `out`."""
+    gt = ytvis.load(data / "annotations.json")
+    results = []
+    for video in gt["videos"]:
+        images, depths = read_video(data, video, tracker.model.cfg.in_channels)
+        results += results_entries(tracker.track(images, depths), video["id"])
+    out.mkdir(parents=True, exist_ok=True)
+    ytvis.write_json_atomic(out / "results.json", results)
+    return evaluate(gt, out / "results.json")
+
+
+def print_scores(tracker, data: Path, out: Path) -> None:
+    print(f"# {len(ytvis.load(data / 'annotations.json')['videos'])} videos of {data}\n")
+    print("| variant | video AP50 | video AP | AP75 | image AP | HOTA | IDF1 | ID switches |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name in ("default", *CHANGES_MASKS):
+        with VARIANTS[name](tracker.model) if name != "default" else contextlib.nullcontext():
+            m = score(tracker, data, out / name)
+        print(f"| {name} | {100 * m['video']['AP50']:.1f} | {100 * m['video']['AP']:.1f} | {100 * m['video']['AP75']:.1f} | "
+              f"{100 * m['image']['AP']:.1f} | {100 * m['tracking']['HOTA']:.1f} | {100 * m['tracking']['IDF1']:.1f} | "
+              f"{m['tracking']['IDSW']} |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, required=True, help="a generated test set (stow generate)")
     parser.add_argument("--videos", type=int, default=5)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--weights", type=Path, default=None, help="default: the shipped tabletop RGB file")
+    parser.add_argument("--score", action="store_true", help="score each bfloat16 variant on every video instead of timing")
+    parser.add_argument("--out", type=Path, default=Path("/tmp/stow-variants"), help="--score's results files")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     weights = args.weights or shipped_weights("tabletop")
     tracker = load_tracker(weights)
+    if args.score:
+        print(f"# {weights}, {args.threads} threads")
+        return print_scores(tracker, args.data, args.out)
     videos = ytvis.load(args.data / "annotations.json")["videos"][:args.videos + 1]  # the first warms up
     sequences = [[read_rgb(args.data / name) for name in v["file_names"]] for v in videos]
     tracked(tracker, sequences[0])  # the default tracker's warm-up, as each variant's below

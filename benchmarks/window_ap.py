@@ -6,7 +6,7 @@ Writes one YouTube-VIS results file per tracker and window into --out and scores
 `stow eval`'s metrics; `stow eval --gt DATA/annotations.json --results OUT/<name>/results.json`
 gives the same figures.
 
-    python benchmarks/window_ap.py --data /tmp/trk/tabletop-test --windows 2 4 8 [--weights W] [--out /tmp/trk/window-ap]
+    python benchmarks/window_ap.py --data /tmp/trk/tabletop-test --windows 2 4 8 [--weights W] [--modes offline] [--out /tmp/trk/window-ap]
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True, help="a test set folder (YouTube-VIS)")
     parser.add_argument("--weights", type=Path, default=HERE / "src/stow/pretrained/tabletop-cpu.safetensors")
     parser.add_argument("--windows", type=int, nargs="+", default=[2, 4, 8])
+    parser.add_argument("--modes", nargs="+", choices=["offline", "online"], default=["offline", "online"])
     parser.add_argument("--out", type=Path, default=Path("/tmp/stow-window-ap"))
     args = parser.parse_args()
     data = ytvis.load(args.data / "annotations.json")
@@ -48,7 +49,7 @@ def main() -> None:
           f"window {full} = full-sequence attention")
     print("| tracker | window | video AP | AP50 | AP75 | HOTA | IDF1 | IDSW |")
     print("|---|---|---|---|---|---|---|---|")
-    for mode in ("offline", "online"):
+    for mode in args.modes:
         for window in sorted(set(args.windows) | {full}, reverse=True):
             tracker = load_tracker(args.weights, window=window)
             results = []

@@ -2,7 +2,7 @@
 # from stow data import labelme): a few hundred steps at a lower learning rate than from scratch.
 # Give the weights and the data on the command line (docs/own-data.md):
 #   stow train --config configs/finetune-small.yaml --data MINE --out RUN \
-#     train.init_weights=src/stow/pretrained/tabletop-cpu.safetensors [train.val_data=HELD_OUT]
+#     train.init_weights=src/stow/pretrained/tabletop-rgb.safetensors [train.val_data=HELD_OUT]
 # No model section: the network is stow's default, the CPU configuration, which the shipped tabletop
 # weights use. For weights of another network, give its keys (model.hidden_dim=256 ...): train.init_weights
 # refuses a network other than the file's and names the keys in which they differ.
