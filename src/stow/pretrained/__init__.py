@@ -21,6 +21,7 @@ FILES = {  # (scene, depth) -> file name in FOLDER
 # 6-frame sequences of its scene), set well under its measured figure; a new file needs a line.
 MIN_VIDEO_AP50 = {
     "tabletop-rgb.safetensors": 0.25,  # measured 0.691 on the 50 realistic 15-frame test sequences
+    "tabletop-rgbd.safetensors": 0.25,  # measured 0.679 on the same
     "shelf-rgb.safetensors": 0.3,  # measured 0.847 on the 50 realistic 5-frame test sequences
     "shelf-rgbd.safetensors": 0.3,  # measured 0.853 on the same
 }
