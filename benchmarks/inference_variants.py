@@ -38,7 +38,7 @@ from stow.eval.evaluate import evaluate
 from stow.methods import load_tracker
 from stow.model.stow import FrameFeatures
 from stow.pretrained import shipped_weights
-from stow.track.run import read_video, results_entries
+from stow.track.run import track_dataset
 
 
 @contextlib.contextmanager
@@ -128,25 +128,13 @@ def agreement(expected: dict, got: dict) -> tuple[bool, list[float]]:
     return expected.keys() == got.keys(), ious
 
 
-def score(tracker, data: Path, out: Path) -> dict:
-    """`stow eval`'s figures for `tracker` over every video of `data`; the results file goes to `out`."""
-    gt = ytvis.load(data / "annotations.json")
-    results = []
-    for video in gt["videos"]:
-        images, depths = read_video(data, video, tracker.model.cfg.in_channels)
-        results += results_entries(tracker.track(images, depths), video["id"])
-    out.mkdir(parents=True, exist_ok=True)
-    ytvis.write_json_atomic(out / "results.json", results)
-    return evaluate(gt, out / "results.json")
-
-
 def print_scores(tracker, data: Path, out: Path) -> None:
     print(f"# {len(ytvis.load(data / 'annotations.json')['videos'])} videos of {data}\n")
     print("| variant | video AP50 | video AP | AP75 | image AP | HOTA | IDF1 | ID switches |")
     print("|---|---|---|---|---|---|---|---|")
     for name in ("default", *CHANGES_MASKS):
         with VARIANTS[name](tracker.model) if name != "default" else contextlib.nullcontext():
-            m = score(tracker, data, out / name)
+            m = evaluate(data / "annotations.json", track_dataset(tracker, data, out / name, progress=False))
         print(f"| {name} | {100 * m['video']['AP50']:.1f} | {100 * m['video']['AP']:.1f} | {100 * m['video']['AP75']:.1f} | "
               f"{100 * m['image']['AP']:.1f} | {100 * m['tracking']['HOTA']:.1f} | {100 * m['tracking']['IDF1']:.1f} | "
               f"{m['tracking']['IDSW']} |", flush=True)
