@@ -294,6 +294,8 @@ CASES = {
                                         "model.hidden_dim needs a number, not 'wide'"),
     "track weights wrong-typed flag": (lambda w, d: _model_field(w, d, "multi_frame", "yes please"),
                                        "model.multi_frame needs true or false"),
+    "track weights zero depth unit": (lambda w, d: _model_field(w, d, "depth_unit", 0),
+                                      "model.depth_unit must be a positive number, not 0"),
     "track out is a file": (lambda w, d: _track(w, d)[:-3] + ["--out", _a_file(d), "--quiet"], "file is a file; give a folder"),
     "track out under a file": (lambda w, d: _track(w, d)[:-3] + ["--out", _a_file(d) + "/sub", "--quiet"],
                                "file is a file; give a folder"),

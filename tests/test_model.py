@@ -125,12 +125,13 @@ def test_normalisation_is_imagenet_on_rgb_and_depth_relative_to_the_frame():
     depth[0, 0, 0, 2] = 0.0  # no reading
     depth[0, 0, 1, 0] = 3.0  # the far wall, beyond the clamp
     depth[1] += 0.5  # the same flat table, the camera 50 cm further back
-    out = normalise_images(torch.cat([rgb, depth], dim=1))
+    cfg = ModelConfig()
+    out = normalise_images(torch.cat([rgb, depth], dim=1), cfg.depth_unit, cfg.depth_range)
     torch.testing.assert_close(out[:, :3], torch.zeros(2, 3, 4, 5))
     mean = (1.25 * 16 + 1.15 * 2 + 3.0) / 19
     torch.testing.assert_close(out[0, 3, 0, :3], torch.tensor([(1.15 - mean) / 0.05] * 2 + [0.0]))
     assert out[0, 3, 1, 0] == 8.0 and torch.equal(out[1, 3], torch.zeros(4, 5))
-    white = normalise_images(torch.ones(1, 3, 1, 1)).flatten()
+    white = normalise_images(torch.ones(1, 3, 1, 1), cfg.depth_unit, cfg.depth_range).flatten()
     torch.testing.assert_close(white, (1 - torch.tensor([0.485, 0.456, 0.406])) / torch.tensor([0.229, 0.224, 0.225]))
 
 
@@ -152,6 +153,26 @@ def test_rgbd_depth_weights_start_at_zero_and_depth_is_wired_in():
         model.backbone.features[0][0].weight[:, 3].normal_()
         c = model(torch.cat([rgb, far], dim=2))["layers"][-1]
     assert not torch.allclose(a["logits"], c["logits"])
+
+
+def test_the_depth_encoding_travels_with_the_weights_file(tmp_path):
+    """A network trained for another sensor range reads depth with its own unit after a reload."""
+    from stow.methods import load_network
+    from stow.weights import save_weights
+
+    rgbd = torch.cat([torch.rand(1, 2, 3, 48, 64), 0.8 + torch.rand(1, 2, 1, 48, 64)], dim=2)
+    outputs = {}
+    for unit in (0.05, 0.2):
+        model = tiny(in_channels=4, depth_unit=unit, depth_range=3.0)
+        with torch.no_grad():
+            model.backbone.features[0][0].weight[:, 3].normal_()
+        path = save_weights(tmp_path / f"unit{unit}.safetensors", model, model.cfg)
+        reloaded = load_network(path)
+        assert (reloaded.cfg.depth_unit, reloaded.cfg.depth_range) == (unit, 3.0)
+        with torch.no_grad():
+            outputs[unit] = reloaded(rgbd)["layers"][-1]["logits"]
+            torch.testing.assert_close(outputs[unit], model(rgbd)["layers"][-1]["logits"])
+    assert not torch.allclose(outputs[0.05], outputs[0.2])
 
 
 @pytest.mark.parametrize("multi_frame", [True, False])

@@ -56,7 +56,8 @@ class SegmentationNetwork(nn.Module):
         if images.dim() != 4 or images.shape[1] != self.cfg.in_channels:
             raise ValueError(f"expected images [N, {self.cfg.in_channels}, H, W], got {list(images.shape)}")
         # channels-last: the convolutions' fast layout, and the pixel decoder's flattening to tokens becomes free
-        images = normalise_images(images).contiguous(memory_format=torch.channels_last)
+        images = normalise_images(images, self.cfg.depth_unit, self.cfg.depth_range)
+        images = images.contiguous(memory_format=torch.channels_last)
         mask_features, multi_scale = self.pixel_decoder(self.backbone(images))
         return FrameFeatures(mask_features, tuple(multi_scale))
 
