@@ -189,8 +189,32 @@ def test_multi_frame_attention_is_the_only_link_between_frames(multi_frame):
         assert torch.equal(a[-1][key][:, 0], b[-1][key][:, 0]) != multi_frame
 
 
-def test_output_shapes_unit_tracks_and_every_parameter_learns():
-    model = tiny().train()
+def test_gated_multi_frame_attention_starts_as_no_link_and_learns_to_open():
+    model = tiny(multi_frame_gate=True)
+    frames = torch.rand(1, 2, 3, 48, 64)
+    changed = frames.clone()
+    changed[:, 1] = torch.rand(3, 48, 64)
+    gates = [block.multi_frame.gate for block in model.decoder.blocks]
+    with torch.no_grad():
+        assert all(float(g) == 0.0 for g in gates)
+        closed = model(frames)["layers"][-1], model(changed)["layers"][-1]
+        for g in gates:
+            g.fill_(0.5)
+        opened = model(frames)["layers"][-1], model(changed)["layers"][-1]
+    for key in ("logits", "track", "masks"):
+        assert torch.equal(closed[0][key][:, 0], closed[1][key][:, 0])  # frame 0 does not see frame 1 yet
+        assert not torch.equal(opened[0][key][:, 0], opened[1][key][:, 0])
+    with torch.no_grad():
+        for g in gates:
+            g.zero_()
+    layers = model.train()(frames)["layers"]
+    sum(layer["track"].sum() + layer["masks"].sum() for layer in layers[1:]).backward()
+    assert all(g.grad is not None and float(g.grad.abs()) > 0 for g in gates)  # a closed gate still learns
+
+
+@pytest.mark.parametrize("shape", [{}, {"enc_levels": 2, "stride4_dim": 16}, {"enc_levels": 1}])
+def test_output_shapes_unit_tracks_and_every_parameter_learns(shape):
+    model = tiny(**shape).train()
     with torch.no_grad():  # deformable offsets and weights start blind to the query (zero weights), which would
         for layer in model.pixel_decoder.layers:  # hide the level embedding from the gradient until a first step
             layer.attn.sampling_offsets.weight.normal_(0, 0.01)
@@ -207,6 +231,23 @@ def test_output_shapes_unit_tracks_and_every_parameter_learns():
     sum(p[k].sum() for p in layers[1:] for k in ("logits", "masks", "track")).backward()
     idle = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
     assert not idle
+
+
+def test_lighter_pixel_decoders_keep_the_levels_and_refuse_a_bad_count():
+    frames = torch.rand(1, 2, 3, 48, 64)
+    shapes = {}
+    for enc_levels in (1, 2, 3):
+        model = tiny(enc_levels=enc_levels, stride4_dim=8)
+        with torch.no_grad():
+            features = model.encode(frames.flatten(0, 1))
+        shapes[enc_levels] = [tuple(m.shape) for m in features.multi_scale], tuple(features.mask_features.shape)
+        assert len(model.pixel_decoder.fpn) == 3 - enc_levels
+        assert model.pixel_decoder.layers[0].attn.n_levels == enc_levels
+    assert shapes[1] == shapes[2] == shapes[3]  # the decoder reads the same strides whichever builds them
+    with pytest.raises(ValueError, match="model.enc_levels must be 1, 2 or 3"):
+        tiny(enc_levels=4)
+    with pytest.raises(ValueError, match="model.stride4_dim must be a channel count"):
+        tiny(stride4_dim=-8)
 
 
 def test_encode_decode_equals_forward():

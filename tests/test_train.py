@@ -18,7 +18,7 @@ from stow.config import load_config
 from stow.config import Config
 from stow.model.stow import STOW
 from stow.methods import ARCHITECTURES, build_network, load_network, train
-from stow.train.loop import _optimizer, checkpoint_iteration, lr_factor, run_training
+from stow.train.loop import GATE_LR_FACTOR, _optimizer, checkpoint_iteration, lr_factor, run_training
 from stow.train.losses import STOWCriterion
 
 TINY_MODEL = TINY_NETWORK + ["loss.num_points=256", "train.size=[64,48]", "train.frames=3", "train.log_every=1"]
@@ -138,6 +138,13 @@ def test_optimizer_groups_follow_the_recipe():
     optimizer = _optimizer(model, criterion, cfg.train)
     first, second = [p for p in model.backbone.parameters() if p.ndim == 4][:2]
     assert group_of(first)["lr"] == cfg.train.lr and group_of(second)["lr"] == cfg.train.lr * cfg.train.backbone_lr_factor
+
+    cfg.model.multi_frame_gate = True  # the gates learn faster, in a group of their own, without weight decay
+    model = STOW.from_config(cfg.model)
+    optimizer = _optimizer(model, criterion, cfg.train)
+    gates = [block.multi_frame.gate for block in model.decoder.blocks]
+    assert all(group_of(g)["lr"] == cfg.train.lr * GATE_LR_FACTOR and group_of(g)["weight_decay"] == 0.0 for g in gates)
+    assert len(group_of(gates[0])["params"]) == len(gates)
 
 
 def test_two_cpu_processes_train_with_ddp(tabletop_dir, tmp_path):

@@ -33,9 +33,12 @@ class ModelConfig:
     dec_layers: int = 4  # L transformer decoder blocks
     enc_layers: int = 1  # MSDeformAttn encoder layers in the pixel decoder
     enc_points: int = 4  # sampling points per head and level in MSDeformAttn
+    enc_levels: int = 3  # of the stride 32, 16, 8 maps, how many (coarsest first) the MSDeformAttn encoder attends over; the rest are FPN steps
+    stride4_dim: int = 0  # channels of the pixel decoder's stride-4 step (0 = hidden_dim)
     mask_dim: int = 64  # C_e, mask and pixel embedding channels
     track_dim: int = 64  # C_r, tracking embedding channels
     multi_frame: bool = True  # the multi-frame attention layer (off = the paper's ablation)
+    multi_frame_gate: bool = False  # add its output through a learnt tanh gate that starts at 0 (off = the paper's post-norm residual)
     dropout: float = 0.0
     object_enc_layers: int = 2  # VITA only: self-attention layers over the frame queries of a sequence
     object_dec_layers: int = 3  # VITA only: video-query decoder layers

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -27,27 +28,36 @@ def attention_mask(mask_logits: Tensor, shape: tuple[int, int], nheads: int) -> 
 
 
 class MultiFrameAttention(nn.Module):
-    """Queries of frame t attend to the queries of all T frames of their sequence; post-norm residual."""
+    """Queries of frame t attend to the queries of all T frames of their sequence.
 
-    def __init__(self, dim: int, nheads: int, dropout: float):
+    The paper's layer is a post-norm residual. With `gated`, its output is added through tanh of a
+    learnt scalar that starts at zero, with no norm (Flamingo's gated cross-attention): the decoder
+    starts as the single-frame one, and other frames' queries enter each frame's only as far as
+    training finds them useful, instead of mixing into its masks from the first step.
+    """
+
+    def __init__(self, dim: int, nheads: int, dropout: float, gated: bool = False):
         super().__init__()
         self.attn = nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
         self.dropout = nn.Dropout(dropout)
-        self.norm = nn.LayerNorm(dim)
+        self.gate = nn.Parameter(torch.zeros(1)) if gated else None
+        self.norm = None if gated else nn.LayerNorm(dim)
 
     def forward(self, x: Tensor, query_pos: Tensor, batch: int, frames: int) -> Tensor:
         """x, query_pos [B*T, Q, C], sequence-major."""
         n, q, c = x.shape
         tokens = x.reshape(batch, frames * q, c)
         keys = tokens + query_pos.reshape(batch, frames * q, c)
-        out = self.attn(keys, keys, tokens, need_weights=False)[0]
-        return self.norm(tokens + self.dropout(out)).reshape(n, q, c)
+        out = self.dropout(self.attn(keys, keys, tokens, need_weights=False)[0])
+        out = self.norm(tokens + out) if self.gate is None else tokens + self.gate.tanh() * out
+        return out.reshape(n, q, c)
 
 
 class DecoderBlock(nn.Module):
     """Masked cross-attention, self-attention, FFN, then (optionally) multi-frame attention."""
 
-    def __init__(self, dim: int, nheads: int, dim_feedforward: int, dropout: float, multi_frame: bool):
+    def __init__(self, dim: int, nheads: int, dim_feedforward: int, dropout: float, multi_frame: bool,
+                 gated: bool = False):
         super().__init__()
         self.cross_attn = nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
         self.cross_norm = nn.LayerNorm(dim)
@@ -55,7 +65,7 @@ class DecoderBlock(nn.Module):
         self.self_norm = nn.LayerNorm(dim)
         self.dropout = nn.Dropout(dropout)
         self.ffn = FeedForward(dim, dim_feedforward, dropout)
-        self.multi_frame = MultiFrameAttention(dim, nheads, dropout) if multi_frame else None
+        self.multi_frame = MultiFrameAttention(dim, nheads, dropout, gated) if multi_frame else None
 
     def forward(self, x: Tensor, query_pos: Tensor, memory: Tensor, memory_pos: Tensor, mask: Tensor,
                 batch: int, frames: int) -> Tensor:
@@ -107,7 +117,7 @@ class QueryDecoder(nn.Module):
         self.query_pos = nn.Embedding(cfg.num_queries, dim)
         self.level_embed = nn.Embedding(num_levels, dim)
         self.blocks = nn.ModuleList(
-            DecoderBlock(dim, cfg.nheads, cfg.dim_feedforward, cfg.dropout, cfg.multi_frame)
+            DecoderBlock(dim, cfg.nheads, cfg.dim_feedforward, cfg.dropout, cfg.multi_frame, cfg.multi_frame_gate)
             for _ in range(cfg.dec_layers)
         )
         self.heads = PredictionHeads(dim, cfg.mask_dim, cfg.track_dim)

@@ -1,5 +1,6 @@
-"""Mask2Former's pixel decoder: deformable-attention encoder over the stride 32/16/8 maps, then one
-FPN step to the stride-4 per-pixel embedding map P_t that mask embeddings are dotted with."""
+"""Mask2Former's pixel decoder: deformable-attention encoder over the stride 32/16/8 maps (or the
+coarsest of them, the rest by FPN steps), then one FPN step to the stride-4 per-pixel embedding map
+P_t that mask embeddings are dotted with."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from stow.config import ModelConfig
 from stow.model.msdeform_attn import MSDeformAttn
 
 
@@ -74,27 +76,51 @@ def reference_points(sizes: list[tuple[int, int]], device=None) -> Tensor:
 
 
 class PixelDecoder(nn.Module):
-    def __init__(self, in_channels: tuple[int, int, int, int], hidden_dim: int, mask_dim: int, nheads: int,
-                 dim_feedforward: int, enc_layers: int, enc_points: int, dropout: float = 0.0):
+    """The deformable encoder attends over the `enc_levels` coarsest of the stride 32, 16, 8 maps (all
+    three by default); each finer level down to stride 8 is an FPN step, as Mask2Former builds the
+    levels outside its transformer_in_features: the level's projection plus the coarser map
+    upsampled, then a 3x3 convolution. The last FPN step makes the stride-4 pixel embeddings, with
+    `stride4_dim` channels. Fewer encoder levels and a narrower stride-4 step are the network's
+    cheaper shapes: the stride-8 map holds three quarters of the encoder's tokens, and the stride-4
+    convolution at hidden_dim channels is its largest single cost."""
+
+    def __init__(self, in_channels: tuple[int, int, int, int], cfg: ModelConfig):
         """in_channels: the backbone's stride 4, 8, 16, 32 channel counts."""
         super().__init__()
+        hidden_dim, fine_dim = cfg.hidden_dim, cfg.stride4_dim or cfg.hidden_dim
+        if not 1 <= cfg.enc_levels <= 3:
+            raise ValueError(f"model.enc_levels must be 1, 2 or 3 (of the stride 32, 16, 8 maps), not {cfg.enc_levels}")
+        if cfg.stride4_dim < 0:
+            raise ValueError(f"model.stride4_dim must be a channel count, or 0 for hidden_dim, not {cfg.stride4_dim}")
+        self.enc_levels = cfg.enc_levels
         self.input_proj = nn.ModuleList(
             nn.Sequential(nn.Conv2d(c, hidden_dim, 1), group_norm(hidden_dim)) for c in reversed(in_channels[1:])
         )
-        self.level_embed = nn.Parameter(torch.empty(3, hidden_dim).normal_())
+        self.level_embed = nn.Parameter(torch.empty(cfg.enc_levels, hidden_dim).normal_())
         self.layers = nn.ModuleList(
-            EncoderLayer(hidden_dim, nheads, dim_feedforward, 3, enc_points, dropout) for _ in range(enc_layers)
+            EncoderLayer(hidden_dim, cfg.nheads, cfg.dim_feedforward, cfg.enc_levels, cfg.enc_points, cfg.dropout)
+            for _ in range(cfg.enc_layers)
         )
-        self.lateral = nn.Sequential(nn.Conv2d(in_channels[0], hidden_dim, 1, bias=False), group_norm(hidden_dim))
-        self.output = nn.Sequential(
-            nn.Conv2d(hidden_dim, hidden_dim, 3, padding=1, bias=False), group_norm(hidden_dim), nn.ReLU(inplace=True)
-        )
-        self.mask_features = nn.Conv2d(hidden_dim, mask_dim, 1)
+        self.fpn = nn.ModuleList(conv3x3(hidden_dim, hidden_dim) for _ in range(3 - cfg.enc_levels))
+        self.coarse_proj = nn.Conv2d(hidden_dim, fine_dim, 1) if fine_dim != hidden_dim else None
+        self.lateral = nn.Sequential(nn.Conv2d(in_channels[0], fine_dim, 1, bias=False), group_norm(fine_dim))
+        self.output = conv3x3(fine_dim, fine_dim)
+        self.mask_features = nn.Conv2d(fine_dim, cfg.mask_dim, 1)
 
     def forward(self, features: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
         """features: backbone maps at strides 4, 8, 16, 32. Returns the stride-4 pixel embeddings
         [N, mask_dim, H/4, W/4] and the encoded maps at strides 32, 16, 8."""
         maps = [proj(f) for proj, f in zip(self.input_proj, reversed(features[1:]))]
+        multi_scale = self.encode(maps[:self.enc_levels])
+        for fpn, level in zip(self.fpn, maps[self.enc_levels:]):
+            multi_scale.append(fpn(level + upsample(multi_scale[-1], level)))
+        coarse = multi_scale[-1] if self.coarse_proj is None else self.coarse_proj(multi_scale[-1])
+        fine = features[0]
+        y = self.lateral(fine) + upsample(coarse, fine)
+        return self.mask_features(self.output(y)), multi_scale
+
+    def encode(self, maps: list[Tensor]) -> list[Tensor]:
+        """The deformable encoder over maps [N, C, h, w] (coarsest first), as maps again."""
         n, c = maps[0].shape[:2]
         sizes = [tuple(m.shape[-2:]) for m in maps]
         device = maps[0].device
@@ -110,8 +136,14 @@ class PixelDecoder(nn.Module):
         reference = reference_points(sizes, device).to(tokens.dtype)[None, :, None, :].expand(n, -1, len(sizes), -1)
         for layer in self.layers:
             tokens = layer(tokens, pos, reference, shapes, starts)
-        multi_scale = [t.transpose(1, 2).reshape(n, c, h, w) for t, (h, w) in zip(tokens.split(counts, dim=1), sizes)]
-        fine = features[0]
-        coarse = F.interpolate(multi_scale[-1], size=fine.shape[-2:], mode="bilinear", align_corners=False)
-        y = self.lateral(fine) + coarse
-        return self.mask_features(self.output(y)), multi_scale
+        return [t.transpose(1, 2).reshape(n, c, h, w) for t, (h, w) in zip(tokens.split(counts, dim=1), sizes)]
+
+
+def conv3x3(inp: int, out: int) -> nn.Sequential:
+    """3x3 convolution, group norm, ReLU: an FPN step's output."""
+    return nn.Sequential(nn.Conv2d(inp, out, 3, padding=1, bias=False), group_norm(out), nn.ReLU(inplace=True))
+
+
+def upsample(x: Tensor, like: Tensor) -> Tensor:
+    """x bilinearly resized to the spatial size of `like`."""
+    return F.interpolate(x, size=like.shape[-2:], mode="bilinear", align_corners=False)

@@ -44,8 +44,7 @@ class SegmentationNetwork(nn.Module):
         super().__init__()
         self.cfg = cfg = cfg or ModelConfig()
         self.backbone = build_backbone(cfg)
-        self.pixel_decoder = PixelDecoder(self.backbone.channels, cfg.hidden_dim, cfg.mask_dim, cfg.nheads,
-                                          cfg.dim_feedforward, cfg.enc_layers, cfg.enc_points, cfg.dropout)
+        self.pixel_decoder = PixelDecoder(self.backbone.channels, cfg)
 
     @classmethod
     def from_config(cls, cfg: ModelConfig):

@@ -35,6 +35,10 @@ from stow.weights import read_metadata, save_weights, saved_model_config
 POINTER = "checkpoint.json"
 CRITERION_PREFIX = "criterion."
 NO_DECAY = ("level_embed", "query_feat", "query_pos")  # embeddings: no weight decay (Mask2Former's recipe)
+GATE_SUFFIX = ".multi_frame.gate"  # model.multi_frame_gate's scalars
+# AdamW moves a parameter by about the learning rate a step, so at 1e-4 a gate starting at 0 would
+# need thousands of steps to open as far as tanh(0.5); at 100x it can within the first hundred
+GATE_LR_FACTOR = 100.0
 MAX_SKIPPED_STEPS = 20  # consecutive non-finite losses tolerated under AMP before the run stops
 
 
@@ -197,20 +201,22 @@ def load_checkpoint(run: Path, step: TrainingStep, optimizer, scheduler, scaler)
 
 
 def _optimizer(model: SegmentationNetwork, criterion: torch.nn.Module, cfg) -> torch.optim.AdamW:
-    """AdamW with the backbone at a lower learning rate, and no weight decay on norms, biases,
-    embeddings and the learnable temperature. An RGB-D network's first convolution learns at the
-    full rate: its depth weights start at zero and have everything to learn."""
-    groups: dict[tuple[bool, bool], list] = {}
+    """AdamW with the backbone at a lower learning rate, multi-frame attention's gates at a higher
+    one, and no weight decay on norms, biases, embeddings, gates and the learnable temperature. An
+    RGB-D network's first convolution learns at the full rate: its depth weights start at zero and
+    have everything to learn."""
+    groups: dict[tuple[bool, bool, bool], list] = {}
     named = [(f"model.{n}", p) for n, p in model.named_parameters()] + [(f"criterion.{n}", p) for n, p in criterion.named_parameters()]
     full_rate = f"model.backbone.{model.backbone.first_conv}" if model.cfg.in_channels == 4 else None
     for name, p in named:
-        if p.requires_grad:
-            key = (name.startswith("model.backbone.") and name != full_rate, p.ndim <= 1 or any(tag in name for tag in NO_DECAY))
+        if p.requires_grad:  # in this order, a network without gates keeps the groups (and checkpoints) it had
+            key = (name.startswith("model.backbone.") and name != full_rate, name.endswith(GATE_SUFFIX),
+                   p.ndim <= 1 or any(tag in name for tag in NO_DECAY))
             groups.setdefault(key, []).append(p)
     return torch.optim.AdamW(
-        [{"params": params, "lr": cfg.lr * (cfg.backbone_lr_factor if backbone else 1.0),
+        [{"params": params, "lr": cfg.lr * (cfg.backbone_lr_factor if backbone else GATE_LR_FACTOR if gate else 1.0),
           "weight_decay": 0.0 if no_decay else cfg.weight_decay, "is_backbone": backbone}
-         for (backbone, no_decay), params in sorted(groups.items())]
+         for (backbone, gate, no_decay), params in sorted(groups.items())]
     )
 
 
