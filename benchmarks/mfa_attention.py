@@ -1,11 +1,12 @@
 """Where a STOW network's multi-frame attention looks.
 
 For each decoder block, over the first frames of a few test videos: the share of each query's
-attention that stays in its own frame, and the share that goes to the queries of other frames
-holding the same ground-truth object (a query holds an object when its final mask overlaps it at
-IoU > 0.5), each beside what uniform attention would give. A layer that carries identity across
-frames looks at the same object well above the uniform share; one that only blends the sequence
-looks near it. Gated layers (model.multi_frame_gate) also print their gate, tanh(g).
+attention (averaged over heads) that stays in its own frame, and the share that goes to the queries
+of other frames holding the same ground-truth object, each beside what uniform attention would give.
+An object is held by the one query whose final mask overlaps it best, if at IoU > 0.5 (a query
+holds at most one object, the one it overlaps best). A layer that carries identity across frames
+looks at the same object well above the uniform share; one that only blends the sequence looks near
+it. Gated layers (model.multi_frame_gate) also print their gate, tanh(g).
 
     python benchmarks/mfa_attention.py --weights src/stow/pretrained/tabletop-rgb.safetensors \
         --data ~/stow-data/tabletop-test-realistic-seed100-50
@@ -14,15 +15,15 @@ looks near it. Gated layers (model.multi_frame_gate) also print their gate, tanh
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pycocotools import mask as mask_utils
 
+from stow.data import ytvis
 from stow.methods import load_network
+from stow.model import STOW
 from stow.track.run import read_video
 from stow.track.tracker import prepare
 from stow.weights import input_size
@@ -47,25 +48,29 @@ def record_attention(model) -> list[torch.Tensor]:
     return weights
 
 
-def query_objects(masks: torch.Tensor, annotations: list[dict], frames: int) -> np.ndarray:
-    """[T, Q] the index of the object each query's mask (bool [T, Q, H, W]) covers at IoU > 0.5, or -1."""
+def query_objects(masks: torch.Tensor, annotations: list[dict]) -> np.ndarray:
+    """[T, Q] the object index each query holds (masks bool [T, Q, H, W]), or -1: each object goes
+    to the query overlapping it best if at IoU > 0.5, and a query wanted by two objects to the one it
+    overlaps more."""
     labels = -np.ones(masks.shape[:2], dtype=int)
-    for t in range(frames):
+    for t in range(masks.shape[0]):
+        best_iou = np.zeros(masks.shape[1])
         for index, annotation in enumerate(annotations):
             segmentation = annotation["segmentations"][t]
             if segmentation is None:
                 continue
-            gt = torch.from_numpy(mask_utils.decode(segmentation).astype(bool))
+            gt = torch.from_numpy(ytvis.decode_mask(segmentation).astype(bool))
             inter = (masks[t] & gt).flatten(1).sum(1).float()
             iou = inter / (masks[t] | gt).flatten(1).sum(1).float().clamp(min=1)
-            best = int(iou.argmax())
-            if iou[best] > 0.5:
-                labels[t, best] = index
+            query = int(iou.argmax())
+            if iou[query] > max(0.5, best_iou[query]):
+                labels[t, query], best_iou[query] = index, float(iou[query])
     return labels
 
 
-def block_shares(attention: torch.Tensor, labels: np.ndarray) -> tuple[float, float, float]:
-    """(own-frame share, same-object share in other frames, that share under uniform attention)."""
+def block_shares(attention: torch.Tensor, labels: np.ndarray) -> tuple[float, float, float, float]:
+    """(own-frame share, that share under uniform attention, same-object share in other frames, that
+    share under uniform attention)."""
     frames, queries = labels.shape
     own = float(sum(attention[t, :, t].sum() for t in range(frames)) / (frames * queries))
     same, uniform = [], []
@@ -75,7 +80,8 @@ def block_shares(attention: torch.Tensor, labels: np.ndarray) -> tuple[float, fl
             if others:
                 same.append(float(sum(attention[t, i, u, j] for u, j in others)))
                 uniform.append(len(others) / (frames * queries))
-    return own, float(np.mean(same)) if same else float("nan"), float(np.mean(uniform)) if uniform else float("nan")
+    mean = (lambda values: float(np.mean(values)) if values else float("nan"))
+    return own, 1 / frames, mean(same), mean(uniform)
 
 
 def main() -> None:
@@ -87,11 +93,14 @@ def main() -> None:
     args = parser.parse_args()
 
     model = load_network(args.weights).eval()
+    if not isinstance(model, STOW):
+        raise SystemExit(f"{args.weights} holds {model.cfg.architecture} weights; only STOW has multi-frame attention")
     weights = record_attention(model)
     root = Path(args.data).expanduser()
-    dataset = json.loads((root / "annotations.json").read_text())
-    shares: dict[int, list[tuple[float, float, float]]] = {}
-    for video in dataset["videos"][: args.videos]:
+    dataset = ytvis.load(root / "annotations.json")
+    videos = dataset["videos"][: args.videos]
+    shares: dict[int, list[tuple[float, float, float, float]]] = {}
+    for video in videos:
         images, depths = read_video(root, video, model.cfg.in_channels)
         frames = min(args.frames, len(images))
         clip = prepare(images[:frames], input_size(args.weights), None if depths is None else depths[:frames])
@@ -99,20 +108,20 @@ def main() -> None:
         with torch.no_grad():
             final = model(clip[None])["layers"][-1]
         masks = F.interpolate(final["masks"][0], size=images[0].shape[:2], mode="bilinear", align_corners=False) > 0
-        labels = query_objects(masks, [a for a in dataset["annotations"] if a["video_id"] == video["id"]], frames)
+        labels = query_objects(masks, [a for a in dataset["annotations"] if a["video_id"] == video["id"]])
         for block, attention in enumerate(weights):
             shares.setdefault(block, []).append(block_shares(attention, labels))
 
-    queries = model.cfg.num_queries
-    print(f"{args.weights}: {min(args.videos, len(dataset['videos']))} videos of {root}, {args.frames} frames each")
+    lengths = sorted({min(args.frames, v["length"]) for v in videos})
+    print(f"{args.weights}: {len(videos)} videos of {root}, the first {', '.join(map(str, lengths))} frames of each "
+          f"decoded together, {model.cfg.num_queries} queries a frame")
     print("| block | gate | own frame | uniform | same object, other frames | uniform |")
     print("|---|---|---|---|---|---|")
     for block, rows in shares.items():
-        own, same, uniform = np.nanmean(np.array(rows), axis=0)
+        own, own_uniform, same, uniform = np.nanmean(np.array(rows), axis=0)
         gate = model.decoder.blocks[block].multi_frame.gate
         gate_text = "-" if gate is None else f"{float(gate.tanh()):.3f}"
-        print(f"| {block + 1} | {gate_text} | {own:.3f} | {1 / args.frames:.3f} | {same:.3f} | {uniform:.3f} |")
-    print(f"({queries} queries a frame)")
+        print(f"| {block + 1} | {gate_text} | {own:.3f} | {own_uniform:.3f} | {same:.3f} | {uniform:.3f} |")
 
 
 if __name__ == "__main__":

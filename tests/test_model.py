@@ -9,7 +9,7 @@ import pytest
 import torch
 from safetensors.torch import save_file
 
-from stow.config import ModelConfig
+from stow.config import ModelConfig, load_config
 from stow.model import STOW, MSDeformAttn, build_backbone
 from stow.model.backbone import FrozenBatchNorm2d, conv_norm, normalise_images, packaged_mobilenet_weights
 from stow.model.decoder import attention_mask
@@ -201,9 +201,15 @@ def test_gated_multi_frame_attention_starts_as_no_link_and_learns_to_open():
         for g in gates:
             g.fill_(0.5)
         opened = model(frames)["layers"][-1], model(changed)["layers"][-1]
+    single = tiny(multi_frame=False)  # the same network without the layer: what a closed gate must be
+    single.load_state_dict({k: v for k, v in model.state_dict().items() if ".multi_frame." not in k})
+    with torch.no_grad():
+        alone = single(frames)["layers"][-1]
+    assert all(block.multi_frame.norm is None for block in model.decoder.blocks)  # no post-norm to change the queries
     for key in ("logits", "track", "masks"):
         assert torch.equal(closed[0][key][:, 0], closed[1][key][:, 0])  # frame 0 does not see frame 1 yet
         assert not torch.equal(opened[0][key][:, 0], opened[1][key][:, 0])
+        torch.testing.assert_close(closed[0][key], alone[key])
     with torch.no_grad():
         for g in gates:
             g.zero_()
@@ -241,13 +247,15 @@ def test_lighter_pixel_decoders_keep_the_levels_and_refuse_a_bad_count():
         with torch.no_grad():
             features = model.encode(frames.flatten(0, 1))
         shapes[enc_levels] = [tuple(m.shape) for m in features.multi_scale], tuple(features.mask_features.shape)
-        assert len(model.pixel_decoder.fpn) == 3 - enc_levels
-        assert model.pixel_decoder.layers[0].attn.n_levels == enc_levels
+        decoder = model.pixel_decoder
+        assert len(decoder.fpn) == 3 - enc_levels and decoder.layers[0].attn.n_levels == enc_levels
+        assert decoder.lateral[0].out_channels == decoder.output[0].out_channels == decoder.coarse_proj.out_channels == 8
     assert shapes[1] == shapes[2] == shapes[3]  # the decoder reads the same strides whichever builds them
+    assert tiny(stride4_dim=TINY["hidden_dim"]).pixel_decoder.coarse_proj is None  # today's shape: no projection
     with pytest.raises(ValueError, match="model.enc_levels must be 1, 2 or 3"):
-        tiny(enc_levels=4)
+        load_config(None, ["model.enc_levels=4"])
     with pytest.raises(ValueError, match="model.stride4_dim must be a channel count"):
-        tiny(stride4_dim=-8)
+        load_config(None, ["model.stride4_dim=-8"])
 
 
 def test_encode_decode_equals_forward():

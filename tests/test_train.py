@@ -10,15 +10,16 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import pytest
 from conftest import TINY_NETWORK
 
-from stow.config import load_config
-from stow.config import Config
+from stow.config import Config, ModelConfig, load_config
 from stow.model.stow import STOW
 from stow.methods import ARCHITECTURES, build_network, load_network, train
-from stow.train.loop import GATE_LR_FACTOR, _optimizer, checkpoint_iteration, lr_factor, run_training
+from stow.train.loop import (GATE_LR_FACTOR, _optimizer, checkpoint_iteration, lr_factor, network_differences,
+                             run_training)
 from stow.train.losses import STOWCriterion
 
 TINY_MODEL = TINY_NETWORK + ["loss.num_points=256", "train.size=[64,48]", "train.frames=3", "train.log_every=1"]
@@ -116,6 +117,15 @@ def test_killed_run_resumes_from_its_checkpoint(tabletop_dir, tmp_path):
     assert iterations == list(range(1, saved + 4))  # rows past the checkpoint were redone, not repeated
     assert (tmp_path / "weights.safetensors").is_file()
     assert len(list((tmp_path / "checkpoints").glob("*.safetensors"))) == 1  # older checkpoints are removed
+
+
+def test_network_differences_count_only_what_changes_the_network():
+    plain = ModelConfig()
+    assert network_differences(replace(plain, stride4_dim=plain.hidden_dim), plain) == []  # 0 means hidden_dim
+    assert network_differences(replace(plain, stride4_dim=64, enc_levels=2), plain) == ["enc_levels", "stride4_dim"]
+    assert network_differences(replace(plain, multi_frame_gate=True), plain) == ["multi_frame_gate"]
+    single = replace(plain, multi_frame=False)
+    assert network_differences(replace(single, multi_frame_gate=True), single) == []  # a gate of no layer
 
 
 def test_optimizer_groups_follow_the_recipe():

@@ -191,11 +191,21 @@ def model_config(values, where: str) -> ModelConfig:
 
 def check_model(model: ModelConfig, where: str = "model settings") -> None:
     """Refuse a depth encoding that would divide by zero or flip depth's sign (the settings every depth
-    reading passes through, so a weights file carries them with its network)."""
+    reading passes through, so a weights file carries them with its network), and pixel-decoder
+    shapes that cannot be built, before a run folder or a network exists."""
     for name in ("depth_unit", "depth_range"):
         value = getattr(model, name)
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f"{where}: model.{name} must be a positive number, not {value}")
+    if model.enc_levels not in (1, 2, 3):
+        raise ValueError(f"{where}: model.enc_levels must be 1, 2 or 3 (of the stride 32, 16, 8 maps), not {model.enc_levels}")
+    if model.stride4_dim < 0:
+        raise ValueError(f"{where}: model.stride4_dim must be a channel count, or 0 for hidden_dim, not {model.stride4_dim}")
+
+
+def stride4_channels(model: ModelConfig) -> int:
+    """The channels of the pixel decoder's stride-4 step (model.stride4_dim, 0 = hidden_dim)."""
+    return model.stride4_dim or model.hidden_dim
 
 
 def tracker_config(values, where: str) -> TrackerConfig:

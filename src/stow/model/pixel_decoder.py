@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from stow.config import ModelConfig
+from stow.config import ModelConfig, check_model, stride4_channels
 from stow.model.msdeform_attn import MSDeformAttn
 
 
@@ -87,11 +87,8 @@ class PixelDecoder(nn.Module):
     def __init__(self, in_channels: tuple[int, int, int, int], cfg: ModelConfig):
         """in_channels: the backbone's stride 4, 8, 16, 32 channel counts."""
         super().__init__()
-        hidden_dim, fine_dim = cfg.hidden_dim, cfg.stride4_dim or cfg.hidden_dim
-        if not 1 <= cfg.enc_levels <= 3:
-            raise ValueError(f"model.enc_levels must be 1, 2 or 3 (of the stride 32, 16, 8 maps), not {cfg.enc_levels}")
-        if cfg.stride4_dim < 0:
-            raise ValueError(f"model.stride4_dim must be a channel count, or 0 for hidden_dim, not {cfg.stride4_dim}")
+        check_model(cfg)
+        hidden_dim, fine_dim = cfg.hidden_dim, stride4_channels(cfg)
         self.enc_levels = cfg.enc_levels
         self.input_proj = nn.ModuleList(
             nn.Sequential(nn.Conv2d(c, hidden_dim, 1), group_norm(hidden_dim)) for c in reversed(in_channels[1:])
@@ -101,17 +98,18 @@ class PixelDecoder(nn.Module):
             EncoderLayer(hidden_dim, cfg.nheads, cfg.dim_feedforward, cfg.enc_levels, cfg.enc_points, cfg.dropout)
             for _ in range(cfg.enc_layers)
         )
-        self.fpn = nn.ModuleList(conv3x3(hidden_dim, hidden_dim) for _ in range(3 - cfg.enc_levels))
+        self.fpn = nn.ModuleList(conv_norm_relu(hidden_dim, hidden_dim) for _ in range(3 - cfg.enc_levels))
         self.coarse_proj = nn.Conv2d(hidden_dim, fine_dim, 1) if fine_dim != hidden_dim else None
         self.lateral = nn.Sequential(nn.Conv2d(in_channels[0], fine_dim, 1, bias=False), group_norm(fine_dim))
-        self.output = conv3x3(fine_dim, fine_dim)
+        self.output = conv_norm_relu(fine_dim, fine_dim)
         self.mask_features = nn.Conv2d(fine_dim, cfg.mask_dim, 1)
 
     def forward(self, features: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
         """features: backbone maps at strides 4, 8, 16, 32. Returns the stride-4 pixel embeddings
-        [N, mask_dim, H/4, W/4] and the encoded maps at strides 32, 16, 8."""
+        [N, mask_dim, H/4, W/4] and the maps at strides 32, 16, 8 (encoded, or made by FPN steps
+        below the encoder's levels)."""
         maps = [proj(f) for proj, f in zip(self.input_proj, reversed(features[1:]))]
-        multi_scale = self.encode(maps[:self.enc_levels])
+        multi_scale = self.deformable_encoder(maps[:self.enc_levels])
         for fpn, level in zip(self.fpn, maps[self.enc_levels:]):
             multi_scale.append(fpn(level + upsample(multi_scale[-1], level)))
         coarse = multi_scale[-1] if self.coarse_proj is None else self.coarse_proj(multi_scale[-1])
@@ -119,7 +117,7 @@ class PixelDecoder(nn.Module):
         y = self.lateral(fine) + upsample(coarse, fine)
         return self.mask_features(self.output(y)), multi_scale
 
-    def encode(self, maps: list[Tensor]) -> list[Tensor]:
+    def deformable_encoder(self, maps: list[Tensor]) -> list[Tensor]:
         """The deformable encoder over maps [N, C, h, w] (coarsest first), as maps again."""
         n, c = maps[0].shape[:2]
         sizes = [tuple(m.shape[-2:]) for m in maps]
@@ -139,8 +137,8 @@ class PixelDecoder(nn.Module):
         return [t.transpose(1, 2).reshape(n, c, h, w) for t, (h, w) in zip(tokens.split(counts, dim=1), sizes)]
 
 
-def conv3x3(inp: int, out: int) -> nn.Sequential:
-    """3x3 convolution, group norm, ReLU: an FPN step's output."""
+def conv_norm_relu(inp: int, out: int) -> nn.Sequential:
+    """3x3 convolution, group norm, ReLU: an FPN step's output (Mask2Former's)."""
     return nn.Sequential(nn.Conv2d(inp, out, 3, padding=1, bias=False), group_norm(out), nn.ReLU(inplace=True))
 
 

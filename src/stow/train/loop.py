@@ -24,7 +24,7 @@ from safetensors.torch import load_file
 from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
-from stow.config import Config, ModelConfig
+from stow.config import Config, ModelConfig, stride4_channels
 from stow.data import ytvis
 from stow.data.dataset import SequenceDataset, collate
 from stow.fileio import atomic_write, atomic_write_text
@@ -37,7 +37,7 @@ CRITERION_PREFIX = "criterion."
 NO_DECAY = ("level_embed", "query_feat", "query_pos")  # embeddings: no weight decay (Mask2Former's recipe)
 GATE_SUFFIX = ".multi_frame.gate"  # model.multi_frame_gate's scalars
 # AdamW moves a parameter by about the learning rate a step, so at 1e-4 a gate starting at 0 would
-# need thousands of steps to open as far as tanh(0.5); at 100x it can within the first hundred
+# need thousands of steps to open as far as tanh(0.5); at 100x it can in about 150 (the default warm-up included)
 GATE_LR_FACTOR = 100.0
 MAX_SKIPPED_STEPS = 20  # consecutive non-finite losses tolerated under AMP before the run stops
 
@@ -65,7 +65,8 @@ def load_encoder(model: SegmentationNetwork, path: str | Path) -> None:
     """Start the backbone and pixel decoder from a weights file (of any architecture with the same
     encoder); the decoder keeps its fresh initialisation. RGB weights can start an RGB-D network:
     the depth channel of the first convolution starts at zero, as from ImageNet."""
-    _load_part(model, path, ENCODER_PREFIXES, "encoder", "match model.backbone, hidden_dim and mask_dim")
+    _load_part(model, path, ENCODER_PREFIXES, "encoder",
+               "match model.backbone, hidden_dim, mask_dim, enc_levels and stride4_dim")
 
 
 WEIGHTLESS_KEYS = {"pretrained", "backbone_weights", "dropout"}  # how a network starts or trains, not its weights
@@ -76,8 +77,10 @@ def network_differences(cfg: ModelConfig, saved: ModelConfig) -> list[str]:
     """The model keys in which a run's network differs from the one a weights file holds: every key
     but WEIGHTLESS_KEYS (and VITA_KEYS outside VITA); RGB weights starting an RGB-D network is no
     difference (see load_encoder). Tensor shapes alone miss some, e.g. fewer decoder layers."""
-    own, theirs = asdict(cfg), asdict(saved)
+    own, theirs = (dict(asdict(c), stride4_dim=stride4_channels(c)) for c in (cfg, saved))  # 0 means hidden_dim
     ignored = WEIGHTLESS_KEYS | (VITA_KEYS if "vita" not in (cfg.architecture, saved.architecture) else set())
+    if not (cfg.multi_frame or saved.multi_frame):
+        ignored |= {"multi_frame_gate"}  # a gate of no layer
     return [key for key in own if key not in ignored and own[key] != theirs[key]
             and not (key == "in_channels" and (theirs[key], own[key]) == (3, 4))]
 
@@ -209,7 +212,7 @@ def _optimizer(model: SegmentationNetwork, criterion: torch.nn.Module, cfg) -> t
     named = [(f"model.{n}", p) for n, p in model.named_parameters()] + [(f"criterion.{n}", p) for n, p in criterion.named_parameters()]
     full_rate = f"model.backbone.{model.backbone.first_conv}" if model.cfg.in_channels == 4 else None
     for name, p in named:
-        if p.requires_grad:  # in this order, a network without gates keeps the groups (and checkpoints) it had
+        if p.requires_grad:  # without gates the middle flag is always False: the groups (and checkpoints) of before
             key = (name.startswith("model.backbone.") and name != full_rate, name.endswith(GATE_SUFFIX),
                    p.ndim <= 1 or any(tag in name for tag in NO_DECAY))
             groups.setdefault(key, []).append(p)
