@@ -100,9 +100,11 @@ def main() -> None:
     dataset = ytvis.load(root / "annotations.json")
     videos = dataset["videos"][: args.videos]
     shares: dict[int, list[tuple[float, float, float, float]]] = {}
+    lengths = set()
     for video in videos:
         images, depths = read_video(root, video, model.cfg.in_channels)
         frames = min(args.frames, len(images))
+        lengths.add(frames)
         clip = prepare(images[:frames], input_size(args.weights), None if depths is None else depths[:frames])
         weights.clear()
         with torch.no_grad():
@@ -112,8 +114,7 @@ def main() -> None:
         for block, attention in enumerate(weights):
             shares.setdefault(block, []).append(block_shares(attention, labels))
 
-    lengths = sorted({min(args.frames, v["length"]) for v in videos})
-    print(f"{args.weights}: {len(videos)} videos of {root}, the first {', '.join(map(str, lengths))} frames of each "
+    print(f"{args.weights}: {len(videos)} videos of {root}, the first {', '.join(map(str, sorted(lengths)))} frames of each "
           f"decoded together, {model.cfg.num_queries} queries a frame")
     print("| block | gate | own frame | uniform | same object, other frames | uniform |")
     print("|---|---|---|---|---|---|")

@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from stow.config import ModelConfig, check_model, stride4_channels
+from stow.config import ModelConfig, stride4_channels
 from stow.model.msdeform_attn import MSDeformAttn
 
 
@@ -87,7 +87,6 @@ class PixelDecoder(nn.Module):
     def __init__(self, in_channels: tuple[int, int, int, int], cfg: ModelConfig):
         """in_channels: the backbone's stride 4, 8, 16, 32 channel counts."""
         super().__init__()
-        check_model(cfg)
         hidden_dim, fine_dim = cfg.hidden_dim, stride4_channels(cfg)
         self.enc_levels = cfg.enc_levels
         self.input_proj = nn.ModuleList(

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from stow.config import ModelConfig
+from stow.config import ModelConfig, check_model
 from stow.model.backbone import build_backbone, normalise_images
 from stow.model.decoder import QueryDecoder
 from stow.model.pixel_decoder import PixelDecoder
@@ -43,6 +43,7 @@ class SegmentationNetwork(nn.Module):
     def __init__(self, cfg: ModelConfig | None = None):
         super().__init__()
         self.cfg = cfg = cfg or ModelConfig()
+        check_model(cfg)  # also for a ModelConfig built in Python, which no config file checked
         self.backbone = build_backbone(cfg)
         self.pixel_decoder = PixelDecoder(self.backbone.channels, cfg)
 
