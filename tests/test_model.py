@@ -12,7 +12,7 @@ from safetensors.torch import save_file
 from stow.config import ModelConfig, load_config
 from stow.model import STOW, MSDeformAttn, build_backbone
 from stow.model.backbone import FrozenBatchNorm2d, conv_norm, normalise_images, packaged_mobilenet_weights
-from stow.model.decoder import attention_mask
+from stow.model.decoder import MultiFrameAttention, attention_mask
 from stow.model.msdeform_attn import ms_deform_attn_sample
 
 TINY = dict(pretrained=False, hidden_dim=32, num_queries=6, nheads=2, dim_feedforward=64, dec_layers=3,
@@ -216,6 +216,27 @@ def test_gated_multi_frame_attention_starts_as_no_link_and_learns_to_open():
     layers = model.train()(frames)["layers"]
     sum(layer["track"].sum() + layer["masks"].sum() for layer in layers[1:]).backward()
     assert all(g.grad is not None and float(g.grad.abs()) > 0 for g in gates)  # a closed gate still learns
+
+
+@pytest.mark.parametrize("positions", [True, False])
+def test_multi_frame_attention_without_positions_is_the_papers_equation(positions):
+    torch.manual_seed(0)
+    layer = MultiFrameAttention(16, 2, 0.0, positions=positions).eval()
+    x, pos = torch.randn(2 * 3, 5, 16), torch.randn(2 * 3, 5, 16)  # 2 sequences of 3 frames, 5 queries a frame
+    with torch.no_grad():
+        out = layer(x, pos, batch=2, frames=3)
+        moved = layer(x, pos + torch.randn_like(pos), batch=2, frames=3)
+        # softmax(f_Q(X^t) f_K(X)^T / sqrt(d)) f_V(X) + X^t, post-norm, for sequence 1's frame 2, head by head
+        tokens = x.reshape(2, 15, 16)[1]
+        keys = tokens + pos.reshape(2, 15, 16)[1] if positions else tokens
+        w_q, w_k, w_v = layer.attn.in_proj_weight.chunk(3)
+        b_q, b_k, b_v = layer.attn.in_proj_bias.chunk(3)
+        q, k, v = keys[10:] @ w_q.T + b_q, keys @ w_k.T + b_k, tokens @ w_v.T + b_v
+        heads = [torch.softmax(qh @ kh.T / 8 ** 0.5, -1) @ vh
+                 for qh, kh, vh in zip(q.split(8, -1), k.split(8, -1), v.split(8, -1))]
+        attended = layer.attn.out_proj(torch.cat(heads, -1))
+    torch.testing.assert_close(out[5], layer.norm(tokens[10:] + attended))
+    assert torch.equal(out, moved) != positions  # without positions, the query positions play no part
 
 
 @pytest.mark.parametrize("shape", [{}, {"enc_levels": 2, "stride4_dim": 16}, {"enc_levels": 1}])

@@ -124,8 +124,9 @@ def test_network_differences_count_only_what_changes_the_network():
     assert network_differences(replace(plain, stride4_dim=plain.hidden_dim), plain) == []  # 0 means hidden_dim
     assert network_differences(replace(plain, stride4_dim=64, enc_levels=2), plain) == ["enc_levels", "stride4_dim"]
     assert network_differences(replace(plain, multi_frame_gate=True), plain) == ["multi_frame_gate"]
+    assert network_differences(replace(plain, multi_frame_positions=False), plain) == ["multi_frame_positions"]
     single = replace(plain, multi_frame=False)
-    assert network_differences(replace(single, multi_frame_gate=True), single) == []  # a gate of no layer
+    assert network_differences(replace(single, multi_frame_gate=True, multi_frame_positions=False), single) == []
 
 
 def test_optimizer_groups_follow_the_recipe():

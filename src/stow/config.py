@@ -39,6 +39,7 @@ class ModelConfig:
     track_dim: int = 64  # C_r, tracking embedding channels
     multi_frame: bool = True  # the multi-frame attention layer (off = the paper's ablation)
     multi_frame_gate: bool = False  # add its output through a learnt tanh gate that starts at 0 (off = the paper's post-norm residual)
+    multi_frame_positions: bool = True  # add the learnt query positions to its queries and keys (the public code; off = the paper's equation)
     dropout: float = 0.0
     object_enc_layers: int = 2  # VITA only: self-attention layers over the frame queries of a sequence
     object_dec_layers: int = 3  # VITA only: video-query decoder layers

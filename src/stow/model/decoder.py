@@ -34,10 +34,15 @@ class MultiFrameAttention(nn.Module):
     learnt scalar that starts at zero, with no norm (Flamingo's gated cross-attention): the decoder
     starts as the single-frame one, and other frames' queries enter each frame's only as far as
     training finds them useful, instead of mixing into its masks from the first step.
+
+    With `positions` (the public code), the learnt query positions join the queries and keys. They
+    are the same in every frame, so they draw slot i to slot i of the other frames, which holds the
+    same object only by chance; the paper's equation has none.
     """
 
-    def __init__(self, dim: int, nheads: int, dropout: float, gated: bool = False):
+    def __init__(self, dim: int, nheads: int, dropout: float, gated: bool = False, positions: bool = True):
         super().__init__()
+        self.positions = positions
         self.attn = nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
         self.dropout = nn.Dropout(dropout)
         self.gate = nn.Parameter(torch.zeros(1)) if gated else None
@@ -47,7 +52,7 @@ class MultiFrameAttention(nn.Module):
         """x, query_pos [B*T, Q, C], sequence-major."""
         n, q, c = x.shape
         tokens = x.reshape(batch, frames * q, c)
-        keys = tokens + query_pos.reshape(batch, frames * q, c)
+        keys = tokens + query_pos.reshape(batch, frames * q, c) if self.positions else tokens
         out = self.dropout(self.attn(keys, keys, tokens, need_weights=False)[0])
         out = self.norm(tokens + out) if self.gate is None else tokens + self.gate.tanh() * out
         return out.reshape(n, q, c)
@@ -57,7 +62,7 @@ class DecoderBlock(nn.Module):
     """Masked cross-attention, self-attention, FFN, then (optionally) multi-frame attention."""
 
     def __init__(self, dim: int, nheads: int, dim_feedforward: int, dropout: float, multi_frame: bool,
-                 gated: bool = False):
+                 gated: bool = False, positions: bool = True):
         super().__init__()
         self.cross_attn = nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
         self.cross_norm = nn.LayerNorm(dim)
@@ -65,7 +70,7 @@ class DecoderBlock(nn.Module):
         self.self_norm = nn.LayerNorm(dim)
         self.dropout = nn.Dropout(dropout)
         self.ffn = FeedForward(dim, dim_feedforward, dropout)
-        self.multi_frame = MultiFrameAttention(dim, nheads, dropout, gated) if multi_frame else None
+        self.multi_frame = MultiFrameAttention(dim, nheads, dropout, gated, positions) if multi_frame else None
 
     def forward(self, x: Tensor, query_pos: Tensor, memory: Tensor, memory_pos: Tensor, mask: Tensor,
                 batch: int, frames: int) -> Tensor:
@@ -117,7 +122,8 @@ class QueryDecoder(nn.Module):
         self.query_pos = nn.Embedding(cfg.num_queries, dim)
         self.level_embed = nn.Embedding(num_levels, dim)
         self.blocks = nn.ModuleList(
-            DecoderBlock(dim, cfg.nheads, cfg.dim_feedforward, cfg.dropout, cfg.multi_frame, cfg.multi_frame_gate)
+            DecoderBlock(dim, cfg.nheads, cfg.dim_feedforward, cfg.dropout, cfg.multi_frame, cfg.multi_frame_gate,
+                         cfg.multi_frame_positions)
             for _ in range(cfg.dec_layers)
         )
         self.heads = PredictionHeads(dim, cfg.mask_dim, cfg.track_dim)

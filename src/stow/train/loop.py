@@ -80,7 +80,7 @@ def network_differences(cfg: ModelConfig, saved: ModelConfig) -> list[str]:
     own, theirs = (dict(asdict(c), stride4_dim=stride4_channels(c)) for c in (cfg, saved))  # 0 means hidden_dim
     ignored = WEIGHTLESS_KEYS | (VITA_KEYS if "vita" not in (cfg.architecture, saved.architecture) else set())
     if not (cfg.multi_frame or saved.multi_frame):
-        ignored |= {"multi_frame_gate"}  # a gate of no layer
+        ignored |= {"multi_frame_gate", "multi_frame_positions"}  # settings of no layer
     return [key for key in own if key not in ignored and own[key] != theirs[key]
             and not (key == "in_channels" and (theirs[key], own[key]) == (3, 4))]
 
