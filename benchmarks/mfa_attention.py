@@ -35,11 +35,9 @@ def record_attention(model) -> list[torch.Tensor]:
 
     def hook(layer, args, kwargs, output):
         x, query_pos, batch, frames = args
-        n, q, c = x.shape
-        tokens = x.reshape(batch, frames * q, c)
-        keys = tokens + query_pos.reshape(batch, frames * q, c)
+        tokens, keys = layer.tokens_and_keys(x, query_pos, batch, frames)
         attention = layer.attn(keys, keys, tokens, need_weights=True)[1][0]
-        weights.append(attention.reshape(frames, q, frames, q))
+        weights.append(attention.reshape(frames, x.shape[1], frames, x.shape[1]))
 
     for block in model.decoder.blocks:
         if block.multi_frame is None:

@@ -48,14 +48,18 @@ class MultiFrameAttention(nn.Module):
         self.gate = nn.Parameter(torch.zeros(1)) if gated else None
         self.norm = None if gated else nn.LayerNorm(dim)
 
-    def forward(self, x: Tensor, query_pos: Tensor, batch: int, frames: int) -> Tensor:
-        """x, query_pos [B*T, Q, C], sequence-major."""
+    def tokens_and_keys(self, x: Tensor, query_pos: Tensor, batch: int, frames: int) -> tuple[Tensor, Tensor]:
+        """Each sequence's queries of all frames [B, T*Q, C], and what its attention's queries and keys read."""
         n, q, c = x.shape
         tokens = x.reshape(batch, frames * q, c)
-        keys = tokens + query_pos.reshape(batch, frames * q, c) if self.positions else tokens
+        return tokens, tokens + query_pos.reshape(batch, frames * q, c) if self.positions else tokens
+
+    def forward(self, x: Tensor, query_pos: Tensor, batch: int, frames: int) -> Tensor:
+        """x, query_pos [B*T, Q, C], sequence-major."""
+        tokens, keys = self.tokens_and_keys(x, query_pos, batch, frames)
         out = self.dropout(self.attn(keys, keys, tokens, need_weights=False)[0])
         out = self.norm(tokens + out) if self.gate is None else tokens + self.gate.tanh() * out
-        return out.reshape(n, q, c)
+        return out.reshape(x.shape)
 
 
 class DecoderBlock(nn.Module):
