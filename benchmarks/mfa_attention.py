@@ -119,7 +119,7 @@ def main() -> None:
     for block, rows in shares.items():
         own, own_uniform, same, uniform = np.nanmean(np.array(rows), axis=0)
         gate = model.decoder.blocks[block].multi_frame.gate
-        gate_text = "-" if gate is None else f"{float(gate.tanh()):.3f}"
+        gate_text = "-" if gate is None else f"{float(gate.detach().tanh()):.3f}"
         print(f"| {block + 1} | {gate_text} | {own:.3f} | {own_uniform:.3f} | {same:.3f} | {uniform:.3f} |")
 
 
