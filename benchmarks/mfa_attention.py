@@ -34,7 +34,7 @@ def record_attention(model) -> list[torch.Tensor]:
     weights: list[torch.Tensor] = []
 
     def hook(layer, args, kwargs, output):
-        x, query_pos, batch, frames = args
+        x, query_pos, batch, frames = args[:4]
         tokens, keys = layer.tokens_and_keys(x, query_pos, batch, frames)
         attention = layer.attn(keys, keys, tokens, need_weights=True)[1][0]
         weights.append(attention.reshape(frames, x.shape[1], frames, x.shape[1]))

@@ -272,3 +272,25 @@ def test_a_perfect_prediction_beats_a_shuffled_one():
     assert perfect["contrastive"].item() == 0.0 and perfect["softmax"].item() < 1e-4
     for name in ("class", "contrastive", "softmax", "total"):
         assert perfect[name] < shuffled[name], name
+
+
+def test_frame_attention_loss_by_hand():
+    logits, masks, track, targets, _ = _two_frame_case()
+    attention = torch.softmax(torch.randn(1, 2, 3, 6, generator=torch.Generator().manual_seed(0)), -1)
+    outputs = _outputs(logits, masks, track)
+    outputs["layers"][1] = {**outputs["layers"][1], "frame_attention": attention}
+    torch.manual_seed(0)  # the mask terms' sampled points, the same in both calls
+    out = STOWCriterion(LossConfig(frame_attention_weight=0.5))(outputs, targets)
+    rows = attention.flatten(1, 2)[0]  # queries in order f0: obj7, obj9, bg; f1: obj9, obj7, ignored
+    expected = -torch.stack([rows[0, 4], rows[1, 3], rows[3, 1], rows[4, 0]]).log().mean()
+    assert torch.allclose(out["frame_attention"], expected) and torch.allclose(out["frame_attention_1"], expected)
+    torch.manual_seed(0)
+    without = STOWCriterion(LossConfig())(outputs, targets)
+    assert "frame_attention" not in without
+    assert torch.allclose(out["total"] - without["total"], 0.5 * expected)
+
+
+def test_frame_attention_loss_needs_a_multi_frame_layer():
+    logits, masks, track, targets, _ = _two_frame_case()
+    with pytest.raises(ValueError, match="this network has none"):
+        STOWCriterion(LossConfig(frame_attention_weight=1.0))(_outputs(logits, masks, track), targets)

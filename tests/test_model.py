@@ -9,11 +9,12 @@ import pytest
 import torch
 from safetensors.torch import save_file
 
-from stow.config import ModelConfig, load_config
+from stow.config import LossConfig, ModelConfig, load_config
 from stow.model import STOW, MSDeformAttn, build_backbone
 from stow.model.backbone import FrozenBatchNorm2d, conv_norm, normalise_images, packaged_mobilenet_weights
 from stow.model.decoder import MultiFrameAttention, attention_mask
 from stow.model.msdeform_attn import ms_deform_attn_sample
+from stow.train.losses import STOWCriterion
 
 TINY = dict(pretrained=False, hidden_dim=32, num_queries=6, nheads=2, dim_feedforward=64, dec_layers=3,
             enc_layers=1, enc_points=2, mask_dim=16, track_dim=8)
@@ -346,3 +347,31 @@ def test_resnet50_torchvision_state_dict_round_trips_strictly(tmp_path, suffix):
     save_file(state, str(incomplete))
     with pytest.raises(RuntimeError, match="layer3.0.conv1.weight"):
         build_backbone(ModelConfig(backbone="resnet50", pretrained=True, backbone_weights=str(incomplete)))
+
+
+def test_training_outputs_carry_the_multi_frame_attention_that_its_loss_teaches():
+    model = tiny(multi_frame_gate=True).train()  # closed gates: the layers' attention leaves the masks, and so the matching, as they are
+    frames = torch.rand(1, 3, 3, 48, 64)
+    masks = torch.zeros(3, 2, 48, 64, dtype=torch.bool)  # two objects, each in the same place in all 3 frames
+    masks[:, 0, 4:20, 4:24], masks[:, 1, 26:44, 30:60] = True, True
+    targets = [[{"masks": masks[t], "ids": torch.tensor([4, 5])} for t in range(3)]]
+    criterion = STOWCriterion(LossConfig(frame_attention_weight=1.0, num_points=256))
+    layers = model(frames)["layers"]
+    assert "frame_attention" not in layers[0] and "frame_attention" not in model.eval()(frames)["layers"][-1]
+    q = TINY["num_queries"]
+    for layer in layers[1:]:
+        assert layer["frame_attention"].shape == (1, 3, q, 3 * q)
+        torch.testing.assert_close(layer["frame_attention"].sum(-1), torch.ones(1, 3, q))
+    attention = [p for block in model.decoder.blocks for p in block.multi_frame.attn.parameters()]
+    optimiser = torch.optim.Adam(attention, lr=1e-2)
+    model.train()
+    losses = []
+    for _ in range(20):
+        torch.manual_seed(0)
+        terms = criterion(model(frames), targets)
+        losses.append(float(terms["frame_attention"].detach()))
+        optimiser.zero_grad()
+        terms["frame_attention"].backward()
+        optimiser.step()
+    uniform = -3 * math.log(2 / (3 * q))  # each layer's matched query spreading evenly over the 3 x q queries
+    assert losses[0] > 0.8 * uniform and losses[-1] < 0.3 * uniform, " ".join(f"{v:.2f}" for v in losses)

@@ -54,10 +54,15 @@ class MultiFrameAttention(nn.Module):
         tokens = x.reshape(batch, frames * q, c)
         return tokens, tokens + query_pos.reshape(batch, frames * q, c) if self.positions else tokens
 
-    def forward(self, x: Tensor, query_pos: Tensor, batch: int, frames: int) -> Tensor:
-        """x, query_pos [B*T, Q, C], sequence-major."""
+    def forward(self, x: Tensor, query_pos: Tensor, batch: int, frames: int,
+                attention: list[Tensor] | None = None) -> Tensor:
+        """x, query_pos [B*T, Q, C], sequence-major. Appends the attention weights (mean over heads),
+        [B*T, Q, T*Q], to `attention` when given."""
         tokens, keys = self.tokens_and_keys(x, query_pos, batch, frames)
-        out = self.dropout(self.attn(keys, keys, tokens, need_weights=False)[0])
+        out, weights = self.attn(keys, keys, tokens, need_weights=attention is not None)
+        if attention is not None:
+            attention.append(weights.reshape(x.shape[0], x.shape[1], -1))
+        out = self.dropout(out)
         out = self.norm(tokens + out) if self.gate is None else tokens + self.gate.tanh() * out
         return out.reshape(x.shape)
 
@@ -77,14 +82,14 @@ class DecoderBlock(nn.Module):
         self.multi_frame = MultiFrameAttention(dim, nheads, dropout, gated, positions) if multi_frame else None
 
     def forward(self, x: Tensor, query_pos: Tensor, memory: Tensor, memory_pos: Tensor, mask: Tensor,
-                batch: int, frames: int) -> Tensor:
+                batch: int, frames: int, attention: list[Tensor] | None = None) -> Tensor:
         out = self.cross_attn(x + query_pos, memory + memory_pos, memory, attn_mask=mask, need_weights=False)[0]
         x = self.cross_norm(x + self.dropout(out))
         q = x + query_pos
         x = self.self_norm(x + self.dropout(self.self_attn(q, q, x, need_weights=False)[0]))
         x = self.ffn(x)
         if self.multi_frame is not None:
-            x = self.multi_frame(x, query_pos, batch, frames)
+            x = self.multi_frame(x, query_pos, batch, frames, attention)
         return x
 
 
@@ -102,16 +107,18 @@ def level_memories(multi_scale: list[Tensor], level_embed: nn.Embedding) -> tupl
 
 def masked_decoding(blocks: nn.ModuleList, x: Tensor, query_pos: Tensor, memories: list, positions: list,
                     shapes: list, nheads: int, batch: int, frames: int, read_out: Callable[[Tensor], dict],
-                    previous_masks: Callable[[Tensor, list, int], Tensor], every_layer: bool = True) -> list[dict]:
+                    previous_masks: Callable[[Tensor, list, int], Tensor], every_layer: bool = True,
+                    attention: list[Tensor] | None = None) -> list[dict]:
     """The masked-attention loop: block i reads feature level i mod L, each query only where its
     previous mask lies (attention_mask of previous_masks(x, predictions, level), [N, T, Q, h, w]);
     read_out(x) is each block's prediction, and the first one's, from the learnable queries alone.
-    Without `every_layer` (inference), only the last block's queries are read out."""
+    Without `every_layer` (inference), only the last block's queries are read out. `attention`,
+    when given, collects each block's multi-frame attention weights."""
     predictions = [read_out(x)] if every_layer or not blocks else []
     for i, block in enumerate(blocks):
         level = i % len(memories)
         mask = attention_mask(previous_masks(x, predictions, level), shapes[level], nheads)
-        x = block(x, query_pos, memories[level], positions[level], mask, batch, frames)
+        x = block(x, query_pos, memories[level], positions[level], mask, batch, frames, attention)
         if every_layer or i == len(blocks) - 1:
             predictions.append(read_out(x))
     return predictions
@@ -136,7 +143,9 @@ class QueryDecoder(nn.Module):
                 frames: int, final_only: bool = False) -> list[dict[str, Tensor]]:
         """multi_scale: maps at strides 32, 16, 8 ([B*T, C, h, w], sequence-major); mask_features the
         stride-4 pixel embeddings. Returns dec_layers + 1 predictions, the first from the learnable
-        queries; with `final_only` (inference), the last one alone.
+        queries; with `final_only` (inference), the last one alone. In training, each block's
+        prediction also holds its multi-frame attention, "frame_attention" [B*T, Q, T*Q] (each query's
+        weights over every query of its sequence), which loss.frame_attention_weight supervises.
 
         A block's attention mask is the previous prediction's masks resized to its level. Masks are
         linear in the pixel embeddings and so is bilinear resizing, so `final_only` resizes the
@@ -154,5 +163,10 @@ class QueryDecoder(nn.Module):
             masks = self.heads.mask_logits(x, level_pixels[level]) if final_only else predictions[-1]["masks"]
             return masks[:, None]
 
-        return masked_decoding(self.blocks, x, query_pos, memories, positions, shapes, self.nheads, batch, frames,
-                               lambda x: self.heads(x, mask_features), previous_masks, every_layer=not final_only)
+        attention = [] if self.training and not final_only and self.blocks and self.blocks[0].multi_frame is not None else None
+        predictions = masked_decoding(self.blocks, x, query_pos, memories, positions, shapes, self.nheads, batch,
+                                      frames, lambda x: self.heads(x, mask_features), previous_masks,
+                                      every_layer=not final_only, attention=attention)
+        for prediction, weights in zip(predictions[1:], attention or []):
+            prediction["frame_attention"] = weights
+        return predictions

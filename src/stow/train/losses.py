@@ -1,5 +1,6 @@
 """STOW's training objective: Mask2Former's class, BCE and Dice terms with deep supervision, plus the
-contrastive and softmax (InfoNCE) tracking terms across the frames of each sequence.
+contrastive and softmax (InfoNCE) tracking terms across the frames of each sequence; not in the
+paper, and off by default, each layer's multi-frame attention supervised (frame_attention_loss).
 
 Outputs: {"layers": [{"logits": [B, T, Q, 2], "masks": [B, T, Q, h, w], "track": [B, T, Q, C]}, ...]};
 layers[0] (the learnable queries' own prediction) is not supervised, as in the paper.
@@ -101,6 +102,26 @@ def contrastive_loss(
     return _mean_or_zero(dist[positive] ** 2, dist) + _mean_or_zero(hinge**2 if squared_negatives else hinge, dist)
 
 
+def frame_attention_loss(attention: torch.Tensor, matches: list[list[FrameMatch]]) -> torch.Tensor:
+    """-log of the share of its multi-frame attention that a matched query puts on the queries matched
+    to the same object in the other frames of its sequence, averaged over the matched queries whose
+    object is in another frame. attention [B, T, Q, T*Q]: each query's weights over its sequence's queries.
+
+    Without it the layer is taught only through the masks and tracking terms, and in 1,000 steps it
+    learns next to nothing: its attention stays almost uniform over the clip (docs/results.md)."""
+    queries_per_frame = attention.shape[2]
+    shares = []
+    for b, seq in enumerate(matches):
+        rows = torch.cat([t * queries_per_frame + m.queries for t, m in enumerate(seq)])
+        ids = torch.cat([m.ids for m in seq])
+        frame = torch.cat([torch.full_like(m.queries, t) for t, m in enumerate(seq)])
+        target = (ids[:, None] == ids[None, :]) & (frame[:, None] != frame[None, :])  # [M, M]
+        weights = attention[b].flatten(0, 1)[rows[:, None], rows[None, :]]
+        shares.append((weights * target).sum(1)[target.any(1)])
+    shares = torch.cat(shares)
+    return _mean_or_zero(-shares.clamp_min(1e-6).log(), attention)
+
+
 class STOWCriterion(SetCriterion):
     """The total loss and its named terms. Owns the learnable InfoNCE temperature: optimise its parameters too."""
 
@@ -109,7 +130,16 @@ class STOWCriterion(SetCriterion):
         self.logit_scale = nn.Parameter(torch.tensor(float(cfg.logit_scale_init)))
 
     def term_weights(self) -> dict[str, float]:
-        return {**super().term_weights(), "contrastive": self.cfg.contrastive_weight, "softmax": self.cfg.softmax_weight}
+        weights = {**super().term_weights(), "contrastive": self.cfg.contrastive_weight, "softmax": self.cfg.softmax_weight}
+        return weights | ({"frame_attention": self.cfg.frame_attention_weight} if self.cfg.frame_attention_weight else {})
+
+    def layer_terms(self, layer: dict, matches) -> dict[str, torch.Tensor]:
+        if not self.cfg.frame_attention_weight:
+            return {}
+        if "frame_attention" not in layer:
+            raise ValueError("loss.frame_attention_weight supervises multi-frame attention: this network has none "
+                             "(model.multi_frame=false), so set it to 0")
+        return {"frame_attention": frame_attention_loss(layer["frame_attention"].float(), matches)}
 
     def prepare(self, targets: list[list[dict]], final: dict) -> list[list[FrameTarget]]:
         """Ground truth on the outputs' device as float masks (cast once for every layer's sampling),

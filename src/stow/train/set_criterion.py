@@ -14,9 +14,6 @@ from torch import nn
 from stow.config import LossConfig
 from stow.train.matcher import HungarianMatcher
 
-MASK_TERMS = ("class", "mask", "dice")
-
-
 class SetCriterion(nn.Module):
     layers_key = "layers"  # which list of outputs is supervised; its first entry (the learnable queries) is not
 
@@ -26,17 +23,20 @@ class SetCriterion(nn.Module):
         self.matcher = matcher or HungarianMatcher.for_losses(cfg)
 
     def forward(self, outputs: dict, targets: list[list[dict]]) -> dict[str, torch.Tensor]:
-        """Named terms class, mask, dice (summed over the layers; per layer as class_1 ... dice_L), the
-        subclass's final-layer terms, and their weighted sum, total."""
+        """Named terms class, mask, dice and the subclass's layer terms (summed over the layers; per
+        layer as class_1 ... dice_L), the subclass's final-layer terms, and their weighted sum, total."""
         layers = outputs[self.layers_key][1:]
         prepared = self.prepare(targets, layers[-1])
-        losses = {}
+        losses, per_layer = {}, {}
         for i, layer in enumerate(layers, start=1):
             matches = self.match(layer, prepared)
-            losses[f"class_{i}"] = self.class_loss(layer["logits"], matches)
-            losses[f"mask_{i}"], losses[f"dice_{i}"] = self.mask_losses(layer["masks"], prepared, matches)
-        for name in MASK_TERMS:
-            losses[name] = sum(losses[f"{name}_{i}"] for i in range(1, len(layers) + 1))
+            terms = {"class": self.class_loss(layer["logits"], matches)}
+            terms["mask"], terms["dice"] = self.mask_losses(layer["masks"], prepared, matches)
+            terms.update(self.layer_terms(layer, matches))
+            for name, value in terms.items():
+                losses[f"{name}_{i}"] = value
+                per_layer.setdefault(name, []).append(value)
+        losses.update({name: sum(values) for name, values in per_layer.items()})
         losses.update(self.final_terms(layers[-1], matches))  # `matches` is now the final layer's
         losses["total"] = sum(weight * losses[name] for name, weight in self.term_weights().items())
         return losses
@@ -57,6 +57,10 @@ class SetCriterion(nn.Module):
 
     def mask_losses(self, masks: torch.Tensor, prepared, matches) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError
+
+    def layer_terms(self, layer: dict, matches) -> dict[str, torch.Tensor]:
+        """The subclass's further terms of every supervised layer, summed over the layers like the mask terms (none by default)."""
+        return {}
 
     def final_terms(self, final: dict, matches) -> dict[str, torch.Tensor]:
         """Terms computed on the final layer only (none by default)."""
