@@ -163,7 +163,8 @@ class QueryDecoder(nn.Module):
             masks = self.heads.mask_logits(x, level_pixels[level]) if final_only else predictions[-1]["masks"]
             return masks[:, None]
 
-        attention = [] if self.training and not final_only and self.blocks and self.blocks[0].multi_frame is not None else None
+        supervised = self.training and not final_only and self.blocks and self.blocks[0].multi_frame is not None
+        attention = [] if supervised else None  # loss.frame_attention_weight reads it
         predictions = masked_decoding(self.blocks, x, query_pos, memories, positions, shapes, self.nheads, batch,
                                       frames, lambda x: self.heads(x, mask_features), previous_masks,
                                       every_layer=not final_only, attention=attention)

@@ -130,8 +130,11 @@ class STOWCriterion(SetCriterion):
         self.logit_scale = nn.Parameter(torch.tensor(float(cfg.logit_scale_init)))
 
     def term_weights(self) -> dict[str, float]:
-        weights = {**super().term_weights(), "contrastive": self.cfg.contrastive_weight, "softmax": self.cfg.softmax_weight}
-        return weights | ({"frame_attention": self.cfg.frame_attention_weight} if self.cfg.frame_attention_weight else {})
+        weights = {**super().term_weights(), "contrastive": self.cfg.contrastive_weight,
+                   "softmax": self.cfg.softmax_weight}
+        if self.cfg.frame_attention_weight:
+            weights["frame_attention"] = self.cfg.frame_attention_weight
+        return weights
 
     def layer_terms(self, layer: dict, matches) -> dict[str, torch.Tensor]:
         if not self.cfg.frame_attention_weight:

@@ -14,6 +14,7 @@ from torch import nn
 from stow.config import LossConfig
 from stow.train.matcher import HungarianMatcher
 
+
 class SetCriterion(nn.Module):
     layers_key = "layers"  # which list of outputs is supervised; its first entry (the learnable queries) is not
 
@@ -59,7 +60,8 @@ class SetCriterion(nn.Module):
         raise NotImplementedError
 
     def layer_terms(self, layer: dict, matches) -> dict[str, torch.Tensor]:
-        """The subclass's further terms of every supervised layer, summed over the layers like the mask terms (none by default)."""
+        """The subclass's further terms of every supervised layer, summed over the layers like the
+        mask terms (none by default)."""
         return {}
 
     def final_terms(self, final: dict, matches) -> dict[str, torch.Tensor]:
