@@ -350,7 +350,8 @@ def test_resnet50_torchvision_state_dict_round_trips_strictly(tmp_path, suffix):
 
 
 def test_training_outputs_carry_the_multi_frame_attention_that_its_loss_teaches():
-    model = tiny(multi_frame_gate=True).train()  # closed gates: the layers' attention leaves the masks, and so the matching, as they are
+    # closed gates: the layers' attention leaves the masks, and so the matching, as they are
+    model = tiny(multi_frame_gate=True).train()
     frames = torch.rand(1, 3, 3, 48, 64)
     masks = torch.zeros(3, 2, 48, 64, dtype=torch.bool)  # two objects, each in the same place in all 3 frames
     masks[:, 0, 4:20, 4:24], masks[:, 1, 26:44, 30:60] = True, True
