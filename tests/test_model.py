@@ -358,14 +358,18 @@ def test_training_outputs_carry_the_multi_frame_attention_that_its_loss_teaches(
     targets = [[{"masks": masks[t], "ids": torch.tensor([4, 5])} for t in range(3)]]
     criterion = STOWCriterion(LossConfig(frame_attention_weight=1.0, num_points=256))
     layers = model(frames)["layers"]
-    assert "frame_attention" not in layers[0] and "frame_attention" not in model.eval()(frames)["layers"][-1]
+    with torch.no_grad():  # what the trackers decode leaves it out
+        final = model.decode(model.encode(frames.flatten(0, 1)), batch=1, frames=3, final_only=True)["layers"]
+    assert "frame_attention" not in layers[0] and "frame_attention" not in final[-1]
+    with torch.no_grad():  # validation losses (stow train's val_data) are computed in eval mode
+        assert criterion(model.eval()(frames), targets)["frame_attention"] > 0
+    model.train()
     q = TINY["num_queries"]
     for layer in layers[1:]:
         assert layer["frame_attention"].shape == (1, 3, q, 3 * q)
         torch.testing.assert_close(layer["frame_attention"].sum(-1), torch.ones(1, 3, q))
     attention = [p for block in model.decoder.blocks for p in block.multi_frame.attn.parameters()]
     optimiser = torch.optim.Adam(attention, lr=1e-2)
-    model.train()
     losses = []
     for _ in range(20):
         torch.manual_seed(0)

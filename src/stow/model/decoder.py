@@ -143,7 +143,7 @@ class QueryDecoder(nn.Module):
                 frames: int, final_only: bool = False) -> list[dict[str, Tensor]]:
         """multi_scale: maps at strides 32, 16, 8 ([B*T, C, h, w], sequence-major); mask_features the
         stride-4 pixel embeddings. Returns dec_layers + 1 predictions, the first from the learnable
-        queries; with `final_only` (inference), the last one alone. In training, each block's
+        queries; with `final_only` (inference), the last one alone. Without it, each block's
         prediction also holds its multi-frame attention, "frame_attention" [B*T, Q, T*Q] (each query's
         weights over every query of its sequence), which loss.frame_attention_weight supervises.
 
@@ -163,8 +163,8 @@ class QueryDecoder(nn.Module):
             masks = self.heads.mask_logits(x, level_pixels[level]) if final_only else predictions[-1]["masks"]
             return masks[:, None]
 
-        supervised = self.training and not final_only and self.blocks and self.blocks[0].multi_frame is not None
-        attention = [] if supervised else None  # loss.frame_attention_weight reads it
+        supervised = not final_only and self.blocks and self.blocks[0].multi_frame is not None
+        attention = [] if supervised else None  # loss.frame_attention_weight reads it, also on validation
         predictions = masked_decoding(self.blocks, x, query_pos, memories, positions, shapes, self.nheads, batch,
                                       frames, lambda x: self.heads(x, mask_features), previous_masks,
                                       every_layer=not final_only, attention=attention)

@@ -95,7 +95,7 @@ class STOW(SegmentationNetwork):
         """frames [B, T, C, H, W] -> {"layers": dec_layers + 1 dicts of "logits" [B, T, Q, 2],
         "masks" [B, T, Q, ceil(H/4), ceil(W/4)] (logits), "track" [B, T, Q, track_dim] (unit norm),
         "queries" [B, T, Q, hidden_dim] (the normalised query features the heads read; MinVIS tracks them),
-        and in training "frame_attention" [B, T, Q, T*Q] (layers[1:], with multi-frame attention)};
+        and "frame_attention" [B, T, Q, T*Q] (layers[1:], with multi-frame attention; not with final_only)};
         layers[0] comes from the learnable queries alone, layers[-1] is the final prediction."""
         return super().forward(frames)
 
