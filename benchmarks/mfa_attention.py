@@ -29,23 +29,6 @@ from stow.track.tracker import prepare
 from stow.weights import input_size
 
 
-def record_attention(model) -> list[torch.Tensor]:
-    """Hooks that keep each block's multi-frame attention weights [T, Q, T, Q] of the last forward."""
-    weights: list[torch.Tensor] = []
-
-    def hook(layer, args, kwargs, output):
-        x, query_pos, batch, frames = args[:4]
-        tokens, keys = layer.tokens_and_keys(x, query_pos, batch, frames)
-        attention = layer.attn(keys, keys, tokens, need_weights=True)[1][0]
-        weights.append(attention.reshape(frames, x.shape[1], frames, x.shape[1]))
-
-    for block in model.decoder.blocks:
-        if block.multi_frame is None:
-            raise SystemExit("this network has no multi-frame attention (model.multi_frame=false)")
-        block.multi_frame.register_forward_hook(hook, with_kwargs=True)
-    return weights
-
-
 def query_objects(masks: torch.Tensor, annotations: list[dict]) -> np.ndarray:
     """[T, Q] the object index each query holds (masks bool [T, Q, H, W]), or -1: each object goes
     to the query overlapping it best if at IoU > 0.5, and a query wanted by two objects to the one it
@@ -93,7 +76,9 @@ def main() -> None:
     model = load_network(args.weights).eval()
     if not isinstance(model, STOW):
         raise SystemExit(f"{args.weights} holds {model.cfg.architecture} weights; only STOW has multi-frame attention")
-    weights = record_attention(model)
+    if not model.cfg.multi_frame:
+        raise SystemExit("this network has no multi-frame attention (model.multi_frame=false)")
+    model.frame_attention = True  # every full decode returns each block's attention weights
     root = Path(args.data).expanduser()
     dataset = ytvis.load(root / "annotations.json")
     videos = dataset["videos"][: args.videos]
@@ -104,16 +89,18 @@ def main() -> None:
         frames = min(args.frames, len(images))
         lengths.add(frames)
         clip = prepare(images[:frames], input_size(args.weights), None if depths is None else depths[:frames])
-        weights.clear()
         with torch.no_grad():
-            final = model(clip[None])["layers"][-1]
-        masks = F.interpolate(final["masks"][0], size=images[0].shape[:2], mode="bilinear", align_corners=False) > 0
+            layers = model(clip[None])["layers"]
+        masks = F.interpolate(layers[-1]["masks"][0], size=images[0].shape[:2], mode="bilinear",
+                              align_corners=False) > 0
         labels = query_objects(masks, [a for a in dataset["annotations"] if a["video_id"] == video["id"]])
-        for block, attention in enumerate(weights):
+        for block, layer in enumerate(layers[1:]):
+            attention = layer["frame_attention"][0].unflatten(-1, (frames, -1))  # [T, Q, T, Q]
             shares.setdefault(block, []).append(block_shares(attention, labels))
 
-    print(f"{args.weights}: {len(videos)} videos of {root}, the first {', '.join(map(str, sorted(lengths)))} frames of each "
-          f"decoded together, {model.cfg.num_queries} queries a frame")
+    lengths_text = ", ".join(map(str, sorted(lengths)))
+    print(f"{args.weights}: {len(videos)} videos of {root}, the first {lengths_text} frames of each decoded together, "
+          f"{model.cfg.num_queries} queries a frame")
     print("| block | gate | own frame | uniform | same object, other frames | uniform |")
     print("|---|---|---|---|---|---|")
     for block, rows in shares.items():

@@ -12,6 +12,7 @@ from stow.config import LossConfig
 from stow.train.losses import STOWCriterion, contrastive_loss
 from stow.train.matcher import HungarianMatcher
 from stow.train.points import point_sample, uncertain_points
+from conftest import tiny_network
 
 STRENGTH = 10.0  # mask logit magnitude of a confident prediction
 
@@ -290,7 +291,10 @@ def test_frame_attention_loss_by_hand():
     assert torch.allclose(out["total"] - without["total"], 0.5 * expected)
 
 
-def test_frame_attention_loss_needs_a_multi_frame_layer():
-    logits, masks, track, targets, _ = _two_frame_case()
+def test_frame_attention_loss_needs_a_multi_frame_layer_and_asks_for_its_weights():
+    criterion = STOWCriterion(LossConfig(frame_attention_weight=1.0))
     with pytest.raises(ValueError, match="this network has none"):
-        STOWCriterion(LossConfig(frame_attention_weight=1.0))(_outputs(logits, masks, track), targets)
+        criterion.configure(tiny_network(multi_frame=False))
+    logits, masks, track, targets, _ = _two_frame_case()
+    with pytest.raises(ValueError, match="call criterion.configure"):
+        criterion(_outputs(logits, masks, track), targets)

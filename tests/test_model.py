@@ -357,6 +357,8 @@ def test_training_outputs_carry_the_multi_frame_attention_that_its_loss_teaches(
     masks[:, 0, 4:20, 4:24], masks[:, 1, 26:44, 30:60] = True, True
     targets = [[{"masks": masks[t], "ids": torch.tensor([4, 5])} for t in range(3)]]
     criterion = STOWCriterion(LossConfig(frame_attention_weight=1.0, num_points=256))
+    assert "frame_attention" not in model(frames)["layers"][-1]  # off unless a criterion asks for it: it costs time
+    criterion.configure(model)
     layers = model(frames)["layers"]
     with torch.no_grad():  # what the trackers decode leaves it out
         final = model.decode(model.encode(frames.flatten(0, 1)), batch=1, frames=3, final_only=True)["layers"]

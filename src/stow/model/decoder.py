@@ -48,17 +48,13 @@ class MultiFrameAttention(nn.Module):
         self.gate = nn.Parameter(torch.zeros(1)) if gated else None
         self.norm = None if gated else nn.LayerNorm(dim)
 
-    def tokens_and_keys(self, x: Tensor, query_pos: Tensor, batch: int, frames: int) -> tuple[Tensor, Tensor]:
-        """Each sequence's queries of all frames [B, T*Q, C], and what its attention's queries and keys read."""
-        n, q, c = x.shape
-        tokens = x.reshape(batch, frames * q, c)
-        return tokens, tokens + query_pos.reshape(batch, frames * q, c) if self.positions else tokens
-
     def forward(self, x: Tensor, query_pos: Tensor, batch: int, frames: int,
                 attention: list[Tensor] | None = None) -> Tensor:
         """x, query_pos [B*T, Q, C], sequence-major. Appends the attention weights (mean over heads),
-        [B*T, Q, T*Q], to `attention` when given."""
-        tokens, keys = self.tokens_and_keys(x, query_pos, batch, frames)
+        [B*T, Q, T*Q], to `attention` when given (which takes the attention off its fused path)."""
+        n, q, c = x.shape
+        tokens = x.reshape(batch, frames * q, c)
+        keys = tokens + query_pos.reshape(batch, frames * q, c) if self.positions else tokens
         out, weights = self.attn(keys, keys, tokens, need_weights=attention is not None)
         if attention is not None:
             attention.append(weights.reshape(x.shape[0], x.shape[1], -1))
@@ -139,13 +135,14 @@ class QueryDecoder(nn.Module):
         )
         self.heads = PredictionHeads(dim, cfg.mask_dim, cfg.track_dim)
 
-    def forward(self, multi_scale: list[Tensor], mask_features: Tensor, batch: int,
-                frames: int, final_only: bool = False) -> list[dict[str, Tensor]]:
+    def forward(self, multi_scale: list[Tensor], mask_features: Tensor, batch: int, frames: int,
+                final_only: bool = False, frame_attention: bool = False) -> list[dict[str, Tensor]]:
         """multi_scale: maps at strides 32, 16, 8 ([B*T, C, h, w], sequence-major); mask_features the
         stride-4 pixel embeddings. Returns dec_layers + 1 predictions, the first from the learnable
-        queries; with `final_only` (inference), the last one alone. Without it, each block's
-        prediction also holds its multi-frame attention, "frame_attention" [B*T, Q, T*Q] (each query's
-        weights over every query of its sequence), which loss.frame_attention_weight supervises.
+        queries; with `final_only` (inference), the last one alone. With `frame_attention` (and
+        multi-frame attention, not final_only), each block's prediction also holds its multi-frame
+        attention, "frame_attention" [B*T, Q, T*Q] (each query's weights over every query of its
+        sequence), which loss.frame_attention_weight supervises.
 
         A block's attention mask is the previous prediction's masks resized to its level. Masks are
         linear in the pixel embeddings and so is bilinear resizing, so `final_only` resizes the
@@ -163,8 +160,8 @@ class QueryDecoder(nn.Module):
             masks = self.heads.mask_logits(x, level_pixels[level]) if final_only else predictions[-1]["masks"]
             return masks[:, None]
 
-        supervised = not final_only and self.blocks and self.blocks[0].multi_frame is not None
-        attention = [] if supervised else None  # loss.frame_attention_weight reads it, also on validation
+        supervised = frame_attention and not final_only and self.blocks and self.blocks[0].multi_frame is not None
+        attention = [] if supervised else None
         predictions = masked_decoding(self.blocks, x, query_pos, memories, positions, shapes, self.nheads, batch,
                                       frames, lambda x: self.heads(x, mask_features), previous_masks,
                                       every_layer=not final_only, attention=attention)

@@ -76,6 +76,9 @@ class STOW(SegmentationNetwork):
     def __init__(self, cfg: ModelConfig | None = None):
         super().__init__(cfg)
         self.decoder = QueryDecoder(self.cfg)
+        # full decodes also return each block's multi-frame attention weights: set by a criterion
+        # that supervises them (loss.frame_attention_weight), off otherwise, as they cost time
+        self.frame_attention = False
 
     def decode(self, features: FrameFeatures | Sequence[FrameFeatures], batch: int = 1,
                frames: int | None = None, final_only: bool = False) -> dict[str, list[dict[str, Tensor]]]:
@@ -88,14 +91,16 @@ class STOW(SegmentationNetwork):
         frames = n // batch if frames is None else frames
         if batch * frames != n:
             raise ValueError(f"{n} frames of features do not split into batch={batch} x frames={frames}")
-        layers = self.decoder(list(features.multi_scale), features.mask_features, batch, frames, final_only)
+        layers = self.decoder(list(features.multi_scale), features.mask_features, batch, frames, final_only,
+                              self.frame_attention)
         return {"layers": [{k: v.unflatten(0, (batch, frames)) for k, v in p.items()} for p in layers]}
 
     def forward(self, frames: Tensor) -> dict[str, list[dict[str, Tensor]]]:
         """frames [B, T, C, H, W] -> {"layers": dec_layers + 1 dicts of "logits" [B, T, Q, 2],
         "masks" [B, T, Q, ceil(H/4), ceil(W/4)] (logits), "track" [B, T, Q, track_dim] (unit norm),
         "queries" [B, T, Q, hidden_dim] (the normalised query features the heads read; MinVIS tracks them),
-        and "frame_attention" [B, T, Q, T*Q] (layers[1:], with multi-frame attention; not with final_only)};
+        and "frame_attention" [B, T, Q, T*Q] (layers[1:], when self.frame_attention and the network has
+        multi-frame attention; not with final_only)};
         layers[0] comes from the learnable queries alone, layers[-1] is the final prediction."""
         return super().forward(frames)
 

@@ -44,10 +44,11 @@ MAX_SKIPPED_STEPS = 20  # consecutive non-finite losses tolerated under AMP befo
 
 class TrainingStep(torch.nn.Module):
     """Network and criterion in one module, so DDP also averages the criterion's learnable
-    temperature across processes."""
+    temperature across processes. The criterion configures the network for the outputs it reads."""
 
     def __init__(self, model: SegmentationNetwork, criterion: torch.nn.Module):
         super().__init__()
+        criterion.configure(model)
         self.model, self.criterion = model, criterion
 
     def forward(self, frames: torch.Tensor, targets: list) -> dict[str, torch.Tensor]:

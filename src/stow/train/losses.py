@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from stow.config import LossConfig
+from stow.model.stow import STOW
 from stow.train.matcher import HungarianMatcher
 from stow.train.set_criterion import SetCriterion
 from stow.train.points import point_sample, uncertain_points
@@ -129,6 +130,14 @@ class STOWCriterion(SetCriterion):
         super().__init__(cfg, matcher)
         self.logit_scale = nn.Parameter(torch.tensor(float(cfg.logit_scale_init)))
 
+    def configure(self, model: nn.Module) -> None:
+        if not self.cfg.frame_attention_weight:
+            return
+        if not (isinstance(model, STOW) and model.cfg.multi_frame):
+            raise ValueError("loss.frame_attention_weight supervises multi-frame attention: this network has none "
+                             "(model.multi_frame=false, or not STOW), so set it to 0")
+        model.frame_attention = True
+
     def term_weights(self) -> dict[str, float]:
         weights = {**super().term_weights(), "contrastive": self.cfg.contrastive_weight,
                    "softmax": self.cfg.softmax_weight}
@@ -140,8 +149,8 @@ class STOWCriterion(SetCriterion):
         if not self.cfg.frame_attention_weight:
             return {}
         if "frame_attention" not in layer:
-            raise ValueError("loss.frame_attention_weight supervises multi-frame attention: this network has none "
-                             "(model.multi_frame=false), so set it to 0")
+            raise ValueError("loss.frame_attention_weight reads the network's multi-frame attention: call "
+                             "criterion.configure(model) before training")
         return {"frame_attention": frame_attention_loss(layer["frame_attention"].float(), matches)}
 
     def prepare(self, targets: list[list[dict]], final: dict) -> list[list[FrameTarget]]:

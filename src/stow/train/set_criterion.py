@@ -42,6 +42,10 @@ class SetCriterion(nn.Module):
         losses["total"] = sum(weight * losses[name] for name, weight in self.term_weights().items())
         return losses
 
+    def configure(self, model: nn.Module) -> None:
+        """Ask the network for the outputs this criterion's terms read beyond the default ones, once
+        before training; raise if it cannot give them (nothing by default)."""
+
     def term_weights(self) -> dict[str, float]:
         """The coefficient of each named term in the total."""
         return {"class": self.cfg.class_weight, "mask": self.cfg.mask_weight, "dice": self.cfg.dice_weight}

@@ -72,6 +72,10 @@ class VITACriterion(nn.Module):
         self.frame = STOWCriterion(cfg, matcher)
         self.video = VideoCriterion(cfg, matcher)
 
+    def configure(self, model: nn.Module) -> None:
+        self.frame.configure(model)
+        self.video.configure(model)
+
     def forward(self, outputs: dict, targets: list[list[dict]]) -> dict[str, torch.Tensor]:
         frame, video = self.frame(outputs, targets), self.video(outputs, targets)
         losses = {**video, **{f"frame_{k}": v for k, v in frame.items()}}
