@@ -13,6 +13,7 @@ import time
 from dataclasses import replace
 
 import pytest
+import torch
 from conftest import TINY_NETWORK
 
 from stow.config import Config, ModelConfig, load_config
@@ -220,3 +221,46 @@ def test_a_run_can_start_from_a_whole_network_and_counts_its_iterations(plain_ta
     assert read_metadata(third)["trained_iterations"] == "4"  # dropout shapes no weights: the file starts the run
     with pytest.raises(ValueError, match="set one of them"):
         load_config(None, [f"train.init_weights={first}", f"train.init_encoder={first}"])
+
+
+def test_a_lighter_network_starts_from_a_trained_one_where_it_fits(plain_tabletop_dir, tmp_path, capsys):
+    """train.init_transplant: a pixel decoder with fewer encoder levels and a narrower stride-4 step,
+    started from a full network."""
+    from stow.weights import save_weights
+
+    full_cfg = load_config(None, TINY_MODEL).model
+    full = STOW.from_config(full_cfg)
+    source = save_weights(tmp_path / "full.safetensors", full, full_cfg)
+    lighter = ["model.enc_levels=2", "model.stride4_dim=16"]
+    cfg = load_config(None, TINY_MODEL + lighter + [f"train.data={plain_tabletop_dir}", f"train.out={tmp_path / 'run'}",
+                                                    "train.iterations=1", "train.lr=1e-12",
+                                                    f"train.init_transplant={source}"])
+    torch.manual_seed(cfg.train.seed)  # as the run seeds its network's initialisation
+    fresh = STOW.from_config(cfg.model).state_dict()
+    after = load_network(train(cfg)).state_dict()
+    theirs = full.state_dict()
+    heads, points = full_cfg.nheads, full_cfg.enc_points
+    close = (lambda a, b: float((a.float() - b.float()).abs().max()) < 1e-6)  # a tiny lr keeps the start
+    started_fresh = []
+    for name, value in after.items():
+        saved = theirs.get(name)
+        if name == "pixel_decoder.level_embed":
+            expected = saved[:2]
+        elif name.endswith(("attn.sampling_offsets.weight", "attn.sampling_offsets.bias")):
+            expected = saved.unflatten(0, (heads, 3, points, 2))[:, :2].flatten(0, 3)
+        elif name.endswith(("attn.attention_weights.weight", "attn.attention_weights.bias")):
+            expected = saved.unflatten(0, (heads, 3, points))[:, :2].flatten(0, 2)
+        elif saved is not None and saved.shape == value.shape:
+            expected = saved
+        else:
+            expected = fresh[name]
+            started_fresh.append(name)
+        assert close(value, expected), name
+    assert {n.split(".")[1] for n in started_fresh} == {"fpn", "coarse_proj", "lateral", "output", "mask_features"}
+    assert "all but" in capsys.readouterr().out  # says what started fresh
+    wider = load_config(None, TINY_MODEL + ["model.hidden_dim=48", f"train.data={plain_tabletop_dir}",
+                                            f"train.out={tmp_path / 'wider'}", f"train.init_transplant={source}"])
+    with pytest.raises(ValueError, match="changes only the pixel decoder, but"):
+        train(wider, progress=False)
+    with pytest.raises(ValueError, match="set one of them"):
+        load_config(None, [f"train.init_transplant={source}", f"train.init_encoder={source}"])

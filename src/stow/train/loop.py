@@ -30,6 +30,7 @@ from stow.data.dataset import SequenceDataset, collate
 from stow.fileio import atomic_write, atomic_write_text
 from stow.model.backbone import widen_first_conv
 from stow.model.stow import SegmentationNetwork
+from stow.train.transplant import transplant
 from stow.weights import read_metadata, save_weights, saved_model_config
 
 POINTER = "checkpoint.json"
@@ -295,6 +296,10 @@ def run_training(cfg: Config, architecture, resume: bool = False, progress: bool
         load_encoder(model, cfg.train.init_encoder)  # a resumed run's checkpoint overrides it below
     if cfg.train.init_weights:
         load_init_weights(model, cfg.train.init_weights)
+    if cfg.train.init_transplant:  # a resumed run's checkpoint overrides it below
+        fresh = transplant(model, cfg.train.init_transplant)
+        if rank == 0 and progress:
+            print(f"started from {cfg.train.init_transplant}, all but {len(fresh)} tensors: {', '.join(fresh)}")
     model = model.to(device)
     criterion = architecture.criterion(cfg.loss).to(device)
     step = TrainingStep(model, criterion)
