@@ -97,7 +97,8 @@ class TrainConfig:
     seed: int = 0
     init_encoder: str | None = None  # a weights file whose backbone and pixel decoder start the run (e.g. the shipped ones)
     init_weights: str | None = None  # a weights file that starts the whole network: fine-tuning, or carrying a long run on
-    init_transplant: str | None = None  # a weights file of the network with another pixel decoder shape: what fits starts the run
+    # a weights file of the network with another pixel decoder shape: what fits starts the run (train/transplant.py)
+    init_transplant: str | None = None
 
 
 @dataclass
@@ -259,9 +260,10 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
     _check_counts(config.train)
     check_model(config.model, "config")
     check_tracker(config.tracker, "config")
-    starts = [f"train.{key}" for key in ("init_encoder", "init_weights", "init_transplant") if getattr(config.train, key)]
+    starts = [f"train.{key}" for key in ("init_encoder", "init_weights", "init_transplant")
+              if getattr(config.train, key)]
     if len(starts) > 1:
-        raise ValueError(f"{' and '.join(starts)} all start the encoder; set one of them "
+        raise ValueError(f"{' and '.join(starts)} each start the encoder; set one of them "
                          "(init_weights starts the whole network, init_transplant what fits of another network)")
     return config
 
