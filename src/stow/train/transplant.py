@@ -46,7 +46,7 @@ def transplant(model: SegmentationNetwork, path: str | Path) -> list[str]:
 def kept_levels(name: str, tensor: Tensor, saved: ModelConfig, cfg: ModelConfig) -> Tensor | None:
     """The rows of the coarsest cfg.enc_levels levels of a pixel-decoder tensor laid out level by
     level (levels are coarsest first), when the file's encoder attends over more levels; else None."""
-    if not name.startswith("pixel_decoder.") or cfg.enc_levels >= saved.enc_levels:
+    if not name.startswith(RESHAPED) or cfg.enc_levels >= saved.enc_levels:
         return None
     if name == "pixel_decoder.level_embed":
         return tensor[:cfg.enc_levels]
