@@ -382,3 +382,26 @@ def test_training_outputs_carry_the_multi_frame_attention_that_its_loss_teaches(
         optimiser.step()
     uniform = -3 * math.log(2 / (3 * q))  # each layer's matched query spreading evenly over the 3 x q queries
     assert losses[0] > 0.8 * uniform and losses[-1] < 0.3 * uniform, " ".join(f"{v:.2f}" for v in losses)
+
+
+@pytest.mark.parametrize("detached", [False, True])
+def test_detached_attention_supervision_trains_the_layers_projections_alone(detached):
+    model = tiny().train()
+    frames = torch.rand(1, 2, 3, 48, 64)
+    masks = torch.zeros(2, 1, 48, 64, dtype=torch.bool)
+    masks[:, 0, 4:20, 4:24] = True
+    targets = [[{"masks": masks[t], "ids": torch.tensor([7])} for t in range(2)]]
+    criterion = STOWCriterion(LossConfig(frame_attention_weight=1.0, frame_attention_detach=detached, num_points=256))
+    criterion.configure(model)
+    torch.manual_seed(0)
+    outputs = model(frames)
+    model.frame_attention = False
+    plain = model(frames)["layers"]
+    terms = criterion(outputs, targets)
+    sum(v for k, v in terms.items() if k.startswith("frame_attention")).backward()
+    for layer, without in zip(outputs["layers"], plain):  # the same forward pass either way
+        torch.testing.assert_close(layer["masks"], without["masks"])
+    projections = [block.multi_frame.attn.in_proj_weight.grad for block in model.decoder.blocks]
+    assert all(g is not None and g.abs().sum() > 0 for g in projections)
+    feature_grad = model.decoder.query_feat.weight.grad
+    assert (feature_grad is None or not feature_grad.any()) == detached

@@ -63,6 +63,7 @@ class LossConfig:
     squared_negatives: bool = False  # non-matches cost M - D (paper) or (M - D)^2 (public code)
     softmax_weight: float = 0.1  # lambda_softmax
     frame_attention_weight: float = 0.0  # not in the paper: each layer's multi-frame attention supervised toward the same object in other frames
+    frame_attention_detach: bool = False  # that term trains only the layer's query and key projections, not the query features
     logit_scale_init: float = 2.659260036932778  # log(1 / 0.07), CLIP's
     logit_scale_max: float = 100.0
 

@@ -38,6 +38,10 @@ class MultiFrameAttention(nn.Module):
     With `positions` (the public code), the learnt query positions join the queries and keys. They
     are the same in every frame, so they draw slot i to slot i of the other frames, which holds the
     same object only by chance; the paper's equation has none.
+
+    With `detached_supervision` (set by a criterion, loss.frame_attention_detach), the weights it
+    hands out for supervision are computed again from detached inputs, so their loss trains only
+    this layer's query and key projections, not the query features the masks are read from.
     """
 
     def __init__(self, dim: int, nheads: int, dropout: float, gated: bool = False, positions: bool = True):
@@ -47,6 +51,7 @@ class MultiFrameAttention(nn.Module):
         self.dropout = nn.Dropout(dropout)
         self.gate = nn.Parameter(torch.zeros(1)) if gated else None
         self.norm = None if gated else nn.LayerNorm(dim)
+        self.detached_supervision = False
 
     def forward(self, x: Tensor, query_pos: Tensor, batch: int, frames: int,
                 attention: list[Tensor] | None = None) -> Tensor:
@@ -55,7 +60,10 @@ class MultiFrameAttention(nn.Module):
         n, q, c = x.shape
         tokens = x.reshape(batch, frames * q, c)
         keys = tokens + query_pos.reshape(batch, frames * q, c) if self.positions else tokens
-        out, weights = self.attn(keys, keys, tokens, need_weights=attention is not None)
+        detached = attention is not None and self.detached_supervision
+        out, weights = self.attn(keys, keys, tokens, need_weights=attention is not None and not detached)
+        if detached:
+            weights = self.attn(keys.detach(), keys.detach(), tokens.detach())[1]
         if attention is not None:
             attention.append(weights.reshape(x.shape[0], x.shape[1], -1))
         out = self.dropout(out)

@@ -77,8 +77,16 @@ class STOW(SegmentationNetwork):
         super().__init__(cfg)
         self.decoder = QueryDecoder(self.cfg)
         # full decodes also return each block's multi-frame attention weights: set by a criterion
-        # that supervises them (loss.frame_attention_weight), off otherwise, as they cost time
+        # that supervises them (supervise_frame_attention), off otherwise, as they cost time
         self.frame_attention = False
+
+    def supervise_frame_attention(self, detached: bool = False) -> None:
+        """Full decodes return each block's multi-frame attention weights, for a loss on them; with
+        `detached`, weights whose gradient stops at the layer's query and key projections."""
+        self.frame_attention = True
+        for block in self.decoder.blocks:
+            if block.multi_frame is not None:
+                block.multi_frame.detached_supervision = detached
 
     def decode(self, features: FrameFeatures | Sequence[FrameFeatures], batch: int = 1,
                frames: int | None = None, final_only: bool = False) -> dict[str, list[dict[str, Tensor]]]:

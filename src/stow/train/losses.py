@@ -136,7 +136,7 @@ class STOWCriterion(SetCriterion):
         if not (isinstance(model, STOW) and model.cfg.multi_frame):
             raise ValueError("loss.frame_attention_weight supervises multi-frame attention: this network has none "
                              "(model.multi_frame=false, or not STOW), so set it to 0")
-        model.frame_attention = True
+        model.supervise_frame_attention(self.cfg.frame_attention_detach)
 
     def term_weights(self) -> dict[str, float]:
         weights = {**super().term_weights(), "contrastive": self.cfg.contrastive_weight,
