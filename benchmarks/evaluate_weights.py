@@ -6,10 +6,10 @@
 
 Prints the video AP / image AP / HOTA table of `stow eval` and the tracking time per sequence
 (median over the dataset's videos) for each file. `--blocks N` also scores each run of N
-consecutive videos on its own (the first block of a larger set generated with the same seed is
-the smaller set), and with two or more
-files the paired difference of each file from the first, block by block, with its mean and
-standard error: files a few points apart are ranked only as well as the blocks agree.
+consecutive videos on its own (on one kind of CPU, the first block of a larger set generated
+with the same seed is the smaller set), and with two or more files the paired difference of each
+file from the first, block by block, with its mean and standard error: files a few points apart
+are ranked only as well as the blocks agree.
 """
 
 from __future__ import annotations
@@ -50,9 +50,9 @@ def block_figures(gt: dict, results: list, size: int) -> list[dict]:
     """The BLOCK_FIGURES of each run of `size` consecutive videos (a last, shorter run is left out)."""
     blocks = []
     for start in range(0, len(gt["videos"]) - size + 1, size):
-        part = ytvis.videos_subset(gt, gt["videos"][start:start + size])
-        ids = {video["id"] for video in part["videos"]}
-        metrics = evaluate(part, [r for r in results if r["video_id"] in ids])
+        videos = gt["videos"][start:start + size]
+        ids = {video["id"] for video in videos}
+        metrics = evaluate(ytvis.videos_subset(gt, videos), [r for r in results if r["video_id"] in ids])
         blocks.append({name: metrics[group][key] for name, group, key in BLOCK_FIGURES})
     return blocks
 
@@ -64,13 +64,18 @@ def print_blocks(label: str, blocks: list[dict]) -> None:
 
 
 def print_differences(label: str, blocks: list[dict], first: list[dict]) -> None:
-    """Each figure's block-by-block difference from the first file's, its mean and standard error."""
+    """Each figure's block-by-block difference from the first file's, its mean and standard error
+    (over the blocks where both are defined: an undefined figure is negative)."""
     print(f"# {label} minus the first file, in points, block by block; mean (standard error)")
     for name, _, _ in BLOCK_FIGURES:
-        diffs = [100 * (mine[name] - theirs[name]) for mine, theirs in zip(blocks, first)]
-        spread = statistics.stdev(diffs) / len(diffs) ** 0.5 if len(diffs) > 1 else float("nan")
+        diffs = [100 * (mine[name] - theirs[name]) for mine, theirs in zip(blocks, first)
+                 if mine[name] >= 0 and theirs[name] >= 0]
+        if not diffs:
+            print(f"{name}: undefined in every block")
+            continue
+        std_error = statistics.stdev(diffs) / len(diffs) ** 0.5 if len(diffs) > 1 else float("nan")
         print(f"{name}: " + " ".join(f"{d:+.1f}" for d in diffs)
-              + f"; mean {statistics.mean(diffs):+.1f} ({spread:.1f})")
+              + f"; mean {statistics.mean(diffs):+.1f} ({std_error:.1f})")
 
 
 def main() -> None:

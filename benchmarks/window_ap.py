@@ -4,7 +4,7 @@ against full-sequence attention (a window as long as the longest sequence).
 
 Writes one YouTube-VIS results file per tracker and window into --out and scores each with
 `stow eval`'s metrics; `stow eval --gt DATA/annotations.json --results OUT/<name>/results.json`
-gives the same figures (with `--videos N`, on the set of those N videos alone).
+gives the same figures (with `--videos N`, `--gt OUT/annotations.json`: those N videos' annotations).
 
     python benchmarks/window_ap.py --data /tmp/trk/tabletop-test --windows 2 4 8 [--weights W] [--modes offline] [--out /tmp/trk/window-ap]
 """
@@ -43,13 +43,16 @@ def main() -> None:
     parser.add_argument("--modes", nargs="+", choices=["offline", "online"], default=["offline", "online"])
     parser.add_argument("--out", type=Path, default=Path("/tmp/stow-window-ap"))
     parser.add_argument("--videos", type=int, metavar="N",
-                        help="only the first N videos (of a larger set made with the same seed: the smaller set)")
+                        help="only the first N videos (on one kind of CPU, those of a larger set made with the same seed "
+                             "are the smaller set)")
     args = parser.parse_args()
     data = ytvis.load(args.data / "annotations.json")
     if args.videos is not None:
         if not 0 < args.videos <= len(data["videos"]):
             parser.error(f"--videos must be between 1 and the dataset's {len(data['videos'])} videos")
         data = ytvis.videos_subset(data, data["videos"][:args.videos])
+        args.out.mkdir(parents=True, exist_ok=True)
+        ytvis.write_json_atomic(args.out / "annotations.json", data)
     full = max(video["length"] for video in data["videos"])
     print(f"# {args.weights.name} on {args.data} ({len(data['videos'])} videos, up to {full} frames); "
           f"window {full} = full-sequence attention")

@@ -1,5 +1,5 @@
-"""benchmarks/evaluate_weights.py: blocks of a test set scored on their own with the real evaluator, and
-two weights files compared block by block from the command line."""
+"""Parts of a test set scored on their own with the real evaluator: benchmarks/evaluate_weights.py's blocks
+(and two weights files compared block by block from the command line) and window_ap.py's first videos."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from conftest import tiny_weights
 from stow.data import ytvis
 
 SCRIPT = Path(__file__).parents[1] / "benchmarks" / "evaluate_weights.py"
+WINDOW_AP = Path(__file__).parents[1] / "benchmarks" / "window_ap.py"
 
 
 def _script():
@@ -56,3 +57,17 @@ def test_two_files_are_compared_block_by_block(tmp_path, shelf_dir):
     refused = subprocess.run([sys.executable, str(SCRIPT), "--weights", *files, "--data", str(shelf_dir),
                               "--sheet", str(tmp_path / "x.png")], capture_output=True, text=True, timeout=300)
     assert refused.returncode == 2 and "one --weights file" in refused.stderr
+
+
+def test_window_ap_scores_the_first_videos_alone(tmp_path, shelf_dir):
+    out = tmp_path / "window-ap"
+    run = subprocess.run([sys.executable, str(WINDOW_AP), "--data", str(shelf_dir), "--videos", "1", "--windows", "2",
+                          "--modes", "offline", "--weights", str(tiny_weights(tmp_path / "a.safetensors")),
+                          "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    first = ytvis.load(shelf_dir / "annotations.json")["videos"][0]["id"]
+    kept = ytvis.load(out / "annotations.json")
+    assert [video["id"] for video in kept["videos"]] == [first]
+    assert kept["annotations"] and {a["video_id"] for a in kept["annotations"]} == {first}
+    assert {r["video_id"] for r in ytvis.load(out / "offline-2" / "results.json")} <= {first}
+    assert "(1 videos" in run.stdout and run.stdout.count("| offline |") == 2  # window 2 and the full length

@@ -160,8 +160,7 @@ def cmd_demo(args) -> int:
     sheet = save_png(args.out / "tabletop-tracked.png", tracks_sheet(images, tracks))
     print(f"tracked the tabletop sequence with the shipped weights {weights.name}: {len(tracks)} tracks -> {sheet}")
     video = annotations["tabletop"]["videos"][0]
-    gt = {**annotations["tabletop"], "videos": [video],
-          "annotations": [a for a in annotations["tabletop"]["annotations"] if a["video_id"] == video["id"]]}
+    gt = ytvis.videos_subset(annotations["tabletop"], [video])
     report = write_report(args.out / "report.html", [TrackedSequence("tabletop video 1", images, tracks)],
                           [("weights", str(weights)), ("data", str(args.out / "tabletop"))], len(images),
                           evaluate(gt, results_entries(tracks, video["id"])), "its generated ground truth")
