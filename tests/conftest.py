@@ -3,6 +3,7 @@ untrained networks saved as real weights files."""
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import pytest
@@ -14,8 +15,17 @@ from stow.sim.generate import GenerateConfig, generate
 from stow.weights import save_weights
 
 TINY = dict(width=96, height=72)
+BENCHMARKS = Path(__file__).parents[1] / "benchmarks"
 TINY_NETWORK = ["model.pretrained=false", "model.hidden_dim=32", "model.num_queries=8", "model.nheads=2",
                 "model.dim_feedforward=64", "model.dec_layers=2", "model.mask_dim=16", "model.track_dim=16"]
+
+
+def benchmark_script(name: str):
+    """benchmarks/NAME.py imported as a module, to test its functions (the folder is not a package)."""
+    spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def tiny_network(multi_frame: bool = True, in_channels: int = 3) -> STOW:

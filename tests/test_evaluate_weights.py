@@ -3,24 +3,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
-from pathlib import Path
 
-from conftest import tiny_weights
+from conftest import BENCHMARKS, benchmark_script, tiny_weights
 
 from stow.data import ytvis
 
-SCRIPT = Path(__file__).parents[1] / "benchmarks" / "evaluate_weights.py"
-WINDOW_AP = Path(__file__).parents[1] / "benchmarks" / "window_ap.py"
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("evaluate_weights", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+SCRIPT = BENCHMARKS / "evaluate_weights.py"
+WINDOW_AP = BENCHMARKS / "window_ap.py"
 
 
 def _as_results(annotations: list) -> list:
@@ -31,15 +22,16 @@ def _as_results(annotations: list) -> list:
 def test_each_block_is_scored_on_its_own_videos(shelf_dir):
     gt = ytvis.load(shelf_dir / "annotations.json")
     second = gt["videos"][1]["id"]
-    perfect = _script().block_figures(gt, _as_results(gt["annotations"]), 1)
+    block_figures = benchmark_script("evaluate_weights").block_figures
+    perfect = block_figures(gt, _as_results(gt["annotations"]), 1)
     assert [figures["AP50"] for figures in perfect] == [1.0, 1.0]
     assert [figures["HOTA"] for figures in perfect] == [1.0, 1.0]
 
     without_second = _as_results([a for a in gt["annotations"] if a["video_id"] != second])
-    blocks = _script().block_figures(gt, without_second, 1)
+    blocks = block_figures(gt, without_second, 1)
     assert blocks[0] == perfect[0]  # the first video's block does not see the second's misses
     assert blocks[1]["AP50"] == 0.0 and blocks[1]["image AP"] == 0.0
-    assert len(_script().block_figures(gt, without_second, 2)) == 1  # one block of both videos
+    assert len(block_figures(gt, without_second, 2)) == 1  # one block of both videos
 
 
 def test_two_files_are_compared_block_by_block(tmp_path, shelf_dir):

@@ -3,13 +3,11 @@ benchmarks/tune_tracker.py chooses them on a validation set and writes them ther
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 import torch
-from conftest import TINY_NETWORK, tiny_network, tiny_weights
+from conftest import TINY_NETWORK, benchmark_script, tiny_network, tiny_weights
 from safetensors.torch import load_file
 
 from stow.baselines.minvis import MinVIS
@@ -21,14 +19,6 @@ from stow.track.tracker import STOWTracker, TrackingSession
 from stow.weights import save_weights
 
 TINY_VIDEO = TINY_NETWORK + list(METHODS["vita"].overrides) + ["model.object_enc_layers=1", "model.object_dec_layers=1"]
-SCRIPT = Path(__file__).parents[1] / "benchmarks" / "tune_tracker.py"
-
-
-def tune_tracker():
-    spec = importlib.util.spec_from_file_location("tune_tracker", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_thresholds_and_similarity_travel_in_the_weights(tmp_path):
@@ -50,7 +40,7 @@ def test_thresholds_and_similarity_travel_in_the_weights(tmp_path):
 
 
 def test_tune_tracker_scores_every_pair_and_writes_the_chosen_one(tmp_path, tabletop_dir):
-    script = tune_tracker()
+    script = benchmark_script("tune_tracker")
     weights = tiny_weights(tmp_path / "w.safetensors")
     figures = script.sweep(weights, tabletop_dir, scores=[0.0, 0.5], matches=[0.2, 0.9])
     assert set(figures) == {(0.0, 0.2), (0.0, 0.9), (0.5, 0.2), (0.5, 0.9)}
