@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -11,6 +14,7 @@ import pytest
 
 from stow.data import ytvis
 from stow.data.check import check_dataset
+from stow.sim import cpu_kernels
 from stow.sim.generate import GenerateConfig, generate, merge, sequence_rng
 
 from conftest import TINY
@@ -82,6 +86,38 @@ def test_same_arguments_same_bytes_any_workers_or_shards(tmp_path, tabletop_dir)
     _assert_same_files(tmp_path / "merged", tabletop_dir)
     shard0 = ytvis.load(tmp_path / "shard0/annotations.json")
     assert [v["id"] for v in shard0["videos"]] == [1]
+
+
+def _stow_generate_with(env: dict, out, *args: str) -> None:
+    subprocess.run([sys.executable, "-m", "stow.cli", "generate", "--out", str(out), *args], check=True,
+                   env={**os.environ, **env}, capture_output=True)
+
+
+@pytest.mark.skipif(cpu_kernels.reference_environment() is None, reason="needs an x86-64 CPU with AVX2 and FMA")
+def test_same_bytes_whatever_blas_kernels_the_process_loaded(tmp_path):
+    """OpenBLAS picks its kernels per CPU; its AVX kernels (no FMA) run on any AVX2 CPU and stand in for another
+    CPU's. Without the pinned worker environment, this sequence's objects stood elsewhere from frame 6 on."""
+    args = ("--scene", "tabletop", "--split", "test", "--sequences", "1", "--frames", "15", "--size", "160x120",
+            "--seed", "100", "--workers", "1")
+    _stow_generate_with({}, tmp_path / "reference", *args)
+    _stow_generate_with({"OPENBLAS_CORETYPE": "Sandybridge"}, tmp_path / "other", *args)
+    files = sorted(p.relative_to(tmp_path / "reference") for p in (tmp_path / "reference").rglob("*") if p.is_file())
+    assert len(files) == 2 + 1 + 2 * 15
+    for name in files:
+        assert (tmp_path / "reference" / name).read_bytes() == (tmp_path / "other" / name).read_bytes(), name
+
+
+def test_only_the_reference_kernels_count_as_pinned():
+    check = "from stow.sim import cpu_kernels; print(cpu_kernels.runs_reference_kernels())"
+    def pinned(env: dict) -> str:
+        return subprocess.run([sys.executable, "-c", check], check=True, env={**os.environ, **env},
+                              capture_output=True, text=True).stdout.strip()
+    reference = cpu_kernels.reference_environment()
+    if reference is None:
+        assert pinned({}) == "False"
+        return
+    assert pinned(reference) == "True"
+    assert pinned({**reference, "OPENBLAS_CORETYPE": "Sandybridge"}) == "False"
 
 
 def test_retries_draw_fresh_streams_and_attempt_zero_keeps_the_old_ones():

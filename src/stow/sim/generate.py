@@ -21,6 +21,7 @@ import os
 import shutil
 import threading
 import time
+import warnings
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from multiprocessing import get_context
@@ -32,6 +33,7 @@ from tqdm import tqdm
 
 from stow.data import ytvis
 from stow.folder_lock import folder_lock
+from stow.sim import cpu_kernels
 from stow.sim.assets import SPLITS, object_pool
 from stow.sim.depth_sensor import plain_depth_noise
 from stow.sim.look import LOOKS, Appearance, sample_appearance
@@ -433,13 +435,18 @@ def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int,
             bar.update(1)
             bar.set_postfix(frames_per_s=f"{frames_done / (time.perf_counter() - start):.1f}")
 
+        reference = cpu_kernels.reference_environment()
+        if reference is None:
+            warnings.warn("this CPU has no AVX2 and FMA, so stow generate runs other numeric kernels than the ones "
+                          "the published datasets were made with; a seed's sequences may differ from theirs", stacklevel=2)
         try:
-            if workers <= 1:
+            if workers <= 1 and (reference is None or cpu_kernels.runs_reference_kernels()):
                 for k in missing:
                     done(make_sequence(cfg, k, out))
             else:
-                with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_die_with_parent,
-                                        initargs=(os.getpid(),)) as pool:
+                with cpu_kernels.environment(reference or {}), \
+                     ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_die_with_parent,
+                                         initargs=(os.getpid(),)) as pool:
                     pending = {pool.submit(make_sequence, cfg, k, out) for k in missing}
                     try:
                         while pending:
