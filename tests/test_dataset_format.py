@@ -89,8 +89,10 @@ def test_same_arguments_same_bytes_any_workers_or_shards(tmp_path, tabletop_dir)
 
 
 def _stow_generate_with(env: dict, out, *args: str) -> None:
-    subprocess.run([sys.executable, "-m", "stow.cli", "generate", "--out", str(out), *args], check=True,
-                   env={**os.environ, **env}, capture_output=True)
+    run = subprocess.run([sys.executable, "-m", "stow.cli", "generate", "--out", str(out), *args],
+                         env={**os.environ, **env}, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert "does not run the pinned numeric kernels" not in run.stderr
 
 
 @pytest.mark.skipif(cpu_kernels.reference_environment() is None, reason="needs an x86-64 CPU with AVX2 and FMA")
@@ -118,6 +120,12 @@ def test_only_the_reference_kernels_count_as_pinned():
         return
     assert pinned(reference) == "True"
     assert pinned({**reference, "OPENBLAS_CORETYPE": "Sandybridge"}) == "False"
+
+
+def test_opencv_avx512_paths_read_from_its_feature_line():
+    line = "SSE SSE2 *SSE4.1 *AVX2 *AVX_VNNI? *AVX512-SKX *AVX512-CLX?"  # CLX unavailable or disabled
+    assert cpu_kernels.opencv_avx512(line, in_use=False) == ["AVX512-SKX", "AVX512-CLX"]
+    assert cpu_kernels.opencv_avx512(line, in_use=True) == ["AVX512-SKX"]
 
 
 def test_retries_draw_fresh_streams_and_attempt_zero_keeps_the_old_ones():

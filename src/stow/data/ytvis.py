@@ -110,7 +110,7 @@ def dataset_file(videos: list[dict], annotations: list[dict], info: dict) -> dic
 
 def videos_subset(dataset: dict, videos: list[dict]) -> dict:
     """An annotations file cut down to `videos` and their annotations: e.g. the first 50 videos of a
-    200-video set, which are the 50-video set of the same seed (sequence k
+    200-video set, which on one kind of CPU are the 50-video set of the same seed (sequence k
     depends only on the seed, scene, split and k)."""
     ids = {video["id"] for video in videos}
     return dict(dataset, videos=videos, annotations=[a for a in dataset["annotations"] if a["video_id"] in ids])

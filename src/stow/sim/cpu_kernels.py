@@ -1,15 +1,14 @@
-"""The numeric kernels generation runs on, pinned so that one seed makes the same data on any x86-64 CPU.
+"""The numeric kernels generation runs on, pinned so that CPUs of different kinds make the same data.
 
-OpenBLAS (inside NumPy and SciPy) picks its kernels for the CPU it runs on, and NumPy and OpenCV
-run AVX-512 code where the CPU has it (NumPy's float64 sin, exp, log: numpy/numpy#23523). Their
-results differ from the AVX2 kernels' in the last bits. The generator's small matrix products feed
-OpenBLAS's bits into the physics, which amplifies them until objects settle elsewhere (forced onto
-another OpenBLAS kernel, an AMD EPYC moves the objects of the first tabletop test sequence from
-frame 6 on), the likely reason the same seed made another 15-frame tabletop test set on an Intel
-Xeon than on an AMD EPYC (docs/results.md).
-The libraries read their choice from the environment when they load, so `generate` makes its
-sequences in worker processes whose environment names the AVX2 kernels (`reference_environment`),
-unless this process already runs them.
+OpenBLAS (inside NumPy, SciPy and OpenCV) picks its kernels for the CPU it runs on, and NumPy and
+OpenCV run AVX-512 code where the CPU has it (e.g. NumPy's float64 exp and log: numpy/numpy#23523).
+Their results differ from the AVX2 kernels' in the last bits. The generator's small matrix
+products feed OpenBLAS's bits into the physics, which amplifies them until objects settle
+elsewhere: forced onto another OpenBLAS kernel, an AMD EPYC moves the objects of the first tabletop
+test sequence from frame 6 on. That is the likely reason, not confirmed on such a machine, why an
+Intel Xeon made another 15-frame tabletop test set from the same seed (docs/results.md). The
+libraries read their choice from the environment when they load, so `generate` makes its sequences
+in worker processes whose environment names the AVX2 kernels (`reference_environment`).
 """
 
 from __future__ import annotations
@@ -25,14 +24,14 @@ try:
 except ImportError:  # NumPy 1
     from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
-REFERENCE_OPENBLAS = "Haswell"  # OpenBLAS's AVX2 + FMA kernels: its choice on AMD Zen 1-3 and Intel Haswell to Comet Lake
+REFERENCE_OPENBLAS = "Haswell"  # OpenBLAS's AVX2 + FMA kernels: NumPy's OpenBLAS picks them itself on an AMD EPYC (Zen 1-3)
 NUMPY_AVX512 = tuple(t for t in __cpu_dispatch__ if "AVX512" in t or t == "X86_V4")  # NumPy's names for its AVX-512 code
 
 
-def _opencv_avx512(in_use: bool) -> list[str]:
-    """OpenCV's AVX-512 code paths (all of them, or those in use), from its feature line: '*NAME' is
-    dispatched, '*NAME?' dispatched but unavailable or disabled."""
-    dispatched = [f for f in cv2.getCPUFeaturesLine().split() if f.startswith("*") and "AVX512" in f]
+def opencv_avx512(features_line: str, in_use: bool) -> list[str]:
+    """OpenCV's AVX-512 code paths (all of them, or those in use) from its `cv2.getCPUFeaturesLine()`,
+    where '*NAME' is dispatched and '*NAME?' dispatched but unavailable or disabled."""
+    dispatched = [f for f in features_line.split() if f.startswith("*") and "AVX512" in f]
     return [f.strip("*?") for f in dispatched if not (in_use and f.endswith("?"))]
 
 
@@ -44,17 +43,19 @@ def reference_environment() -> dict[str, str] | None:
     env = {"OPENBLAS_CORETYPE": REFERENCE_OPENBLAS}
     if __cpu_features__.get("AVX512F"):  # elsewhere, naming the AVX-512 code paths only makes OpenCV complain
         env["NPY_DISABLE_CPU_FEATURES"] = " ".join(NUMPY_AVX512)
-        env["OPENCV_CPU_DISABLE"] = ",".join(_opencv_avx512(in_use=False))
+        env["OPENCV_CPU_DISABLE"] = ",".join(opencv_avx512(cv2.getCPUFeaturesLine(), in_use=False))
     return env
 
 
 def runs_reference_kernels() -> bool:
-    """Whether this process already computes with the reference kernels: every loaded OpenBLAS
-    runs its Haswell kernels, and neither NumPy nor OpenCV any AVX-512 code."""
-    openblas = [lib for lib in threadpoolctl.threadpool_info() if lib["internal_api"] == "openblas"]
-    return (reference_environment() is not None
-            and all(lib.get("architecture") == REFERENCE_OPENBLAS for lib in openblas)
-            and not any(__cpu_features__.get(t) for t in NUMPY_AVX512) and not _opencv_avx512(in_use=True))
+    """Whether this process computes with the reference kernels: every loaded BLAS is an OpenBLAS
+    on its Haswell kernels, and neither NumPy nor OpenCV runs AVX-512 code. False, for instance,
+    for a NumPy built on MKL, which picks its own kernels whatever OPENBLAS_CORETYPE says."""
+    blas = [lib for lib in threadpoolctl.threadpool_info() if lib["user_api"] == "blas"]
+    return (reference_environment() is not None and bool(blas)
+            and all(lib["internal_api"] == "openblas" and lib.get("architecture") == REFERENCE_OPENBLAS for lib in blas)
+            and not any(__cpu_features__.get(t) for t in NUMPY_AVX512)
+            and not opencv_avx512(cv2.getCPUFeaturesLine(), in_use=True))
 
 
 @contextlib.contextmanager

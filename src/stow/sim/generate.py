@@ -402,14 +402,22 @@ def write_annotations(out: Path, indices: list[int], info: dict) -> Path:
 
 
 def _die_with_parent(parent: int) -> None:
-    """Worker initializer: exit as soon as the parent is gone. A kill -9 of `stow generate` left its
-    workers writing into the dataset, racing the rerun that the released folder lock lets in."""
+    """Exit as soon as the parent is gone. A kill -9 of `stow generate` left its workers writing
+    into the dataset, racing the rerun that the released folder lock lets in."""
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(0.2)
         os._exit(1)
 
     threading.Thread(target=watch, daemon=True).start()
+
+
+def _start_worker(parent: int, pinned: bool) -> None:
+    """Worker initializer: follow the parent out, and say so when the pinned kernels did not take."""
+    _die_with_parent(parent)
+    if pinned and not cpu_kernels.runs_reference_kernels():
+        warnings.warn("stow generate's worker does not run the pinned numeric kernels (src/stow/sim/cpu_kernels.py; "
+                      "e.g. NumPy built on MKL): its sequences may differ from other CPUs'", stacklevel=1)
 
 
 def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int, int] = (0, 1), progress: bool = True) -> Path:
@@ -440,13 +448,13 @@ def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int,
             warnings.warn("this CPU has no AVX2 and FMA, so stow generate runs other numeric kernels than the ones "
                           "the published datasets were made with; a seed's sequences may differ from theirs", stacklevel=2)
         try:
-            if workers <= 1 and (reference is None or cpu_kernels.runs_reference_kernels()):
+            if workers <= 1 and reference is None:
                 for k in missing:
                     done(make_sequence(cfg, k, out))
-            else:
+            else:  # even one worker: only a new process loads the pinned kernels
                 with cpu_kernels.environment(reference or {}), \
-                     ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_die_with_parent,
-                                         initargs=(os.getpid(),)) as pool:
+                     ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_start_worker,
+                                         initargs=(os.getpid(), reference is not None)) as pool:
                     pending = {pool.submit(make_sequence, cfg, k, out) for k in missing}
                     try:
                         while pending:
