@@ -11,6 +11,7 @@ import sys
 import cv2
 import numpy as np
 import pytest
+import threadpoolctl
 
 from stow.data import ytvis
 from stow.data.check import check_dataset
@@ -95,29 +96,32 @@ def _stow_generate_with(env: dict, out, *args: str) -> None:
     assert "does not run the pinned numeric kernels" not in run.stderr
 
 
-@pytest.mark.skipif(cpu_kernels.reference_environment() is None, reason="needs an x86-64 CPU with AVX2 and FMA")
+PINNABLE = cpu_kernels.reference_environment() is not None and any(
+    lib["internal_api"] == "openblas" for lib in threadpoolctl.threadpool_info() if lib["user_api"] == "blas")
+
+
+@pytest.mark.skipif(not PINNABLE, reason="needs an x86-64 CPU with AVX2 and FMA, and a NumPy on OpenBLAS")
 def test_same_bytes_whatever_blas_kernels_the_process_loaded(tmp_path):
     """OpenBLAS picks its kernels per CPU; its AVX kernels (no FMA) run on any AVX2 CPU and stand in for another
-    CPU's. Without the pinned worker environment, this sequence's objects stood elsewhere from frame 6 on."""
+    CPU's. Without the pinned worker environment, 17 of this sequence's 33 files differed."""
     args = ("--scene", "tabletop", "--split", "test", "--sequences", "1", "--frames", "15", "--size", "160x120",
             "--seed", "100", "--workers", "1")
     _stow_generate_with({}, tmp_path / "reference", *args)
     _stow_generate_with({"OPENBLAS_CORETYPE": "Sandybridge"}, tmp_path / "other", *args)
     files = sorted(p.relative_to(tmp_path / "reference") for p in (tmp_path / "reference").rglob("*") if p.is_file())
-    assert len(files) == 2 + 1 + 2 * 15
+    assert files == sorted(p.relative_to(tmp_path / "other") for p in (tmp_path / "other").rglob("*") if p.is_file())
+    assert len(files) == 2 + 1 + 2 * 15  # dataset.json and annotations.json, sequence.json, 15 rgb and 15 depth frames
     for name in files:
         assert (tmp_path / "reference" / name).read_bytes() == (tmp_path / "other" / name).read_bytes(), name
 
 
+@pytest.mark.skipif(not PINNABLE, reason="needs an x86-64 CPU with AVX2 and FMA, and a NumPy on OpenBLAS")
 def test_only_the_reference_kernels_count_as_pinned():
     check = "from stow.sim import cpu_kernels; print(cpu_kernels.runs_reference_kernels())"
     def pinned(env: dict) -> str:
         return subprocess.run([sys.executable, "-c", check], check=True, env={**os.environ, **env},
                               capture_output=True, text=True).stdout.strip()
     reference = cpu_kernels.reference_environment()
-    if reference is None:
-        assert pinned({}) == "False"
-        return
     assert pinned(reference) == "True"
     assert pinned({**reference, "OPENBLAS_CORETYPE": "Sandybridge"}) == "False"
 

@@ -4,8 +4,8 @@ OpenBLAS (inside NumPy, SciPy and OpenCV) picks its kernels for the CPU it runs 
 OpenCV run AVX-512 code where the CPU has it (e.g. NumPy's float64 exp and log: numpy/numpy#23523).
 Their results differ from the AVX2 kernels' in the last bits. The generator's small matrix
 products feed OpenBLAS's bits into the physics, which amplifies them until objects settle
-elsewhere: forced onto another OpenBLAS kernel, an AMD EPYC moves the objects of the first tabletop
-test sequence from frame 6 on. That is the likely reason, not confirmed on such a machine, why an
+elsewhere: forced onto another OpenBLAS kernel, an AMD EPYC changes the first tabletop test
+sequence from frame 6 on, and by frame 9 its objects stand elsewhere. That is the likely reason, not confirmed on such a machine, why an
 Intel Xeon made another 15-frame tabletop test set from the same seed (docs/results.md). The
 libraries read their choice from the environment when they load, so `generate` makes its sequences
 in worker processes whose environment names the AVX2 kernels (`reference_environment`).
