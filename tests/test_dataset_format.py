@@ -11,7 +11,6 @@ import sys
 import cv2
 import numpy as np
 import pytest
-import threadpoolctl
 
 from stow.data import ytvis
 from stow.data.check import check_dataset
@@ -68,11 +67,11 @@ def test_frames_are_rgb_and_metric_depth(tabletop_dir):
     assert abs(np.median(centre[centre > 0]) / 1000.0 - np.linalg.norm(eye)) < 0.25
 
 
-def _assert_same_files(a, b):
+def _assert_same_files(a, b, sequences: int = 2, frames: int = 6):
     """Every file (frames, sequence records, dataset.json, annotations.json) has the same bytes."""
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
-    assert len(files) == 2 + 2 * (1 + 2 * 6)  # two sequences of six rgb and six depth frames each
+    assert len(files) == 2 + sequences * (1 + 2 * frames)  # each sequence: its record, rgb and depth frames
     for name in files:
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
 
@@ -97,7 +96,7 @@ def _stow_generate_with(env: dict, out, *args: str) -> None:
 
 
 PINNABLE = cpu_kernels.reference_environment() is not None and any(
-    lib["internal_api"] == "openblas" for lib in threadpoolctl.threadpool_info() if lib["user_api"] == "blas")
+    lib["internal_api"] == "openblas" for lib in cpu_kernels.loaded_blas())
 
 
 @pytest.mark.skipif(not PINNABLE, reason="needs an x86-64 CPU with AVX2 and FMA, and a NumPy on OpenBLAS")
@@ -108,11 +107,7 @@ def test_same_bytes_whatever_blas_kernels_the_process_loaded(tmp_path):
             "--seed", "100", "--workers", "1")
     _stow_generate_with({}, tmp_path / "reference", *args)
     _stow_generate_with({"OPENBLAS_CORETYPE": "Sandybridge"}, tmp_path / "other", *args)
-    files = sorted(p.relative_to(tmp_path / "reference") for p in (tmp_path / "reference").rglob("*") if p.is_file())
-    assert files == sorted(p.relative_to(tmp_path / "other") for p in (tmp_path / "other").rglob("*") if p.is_file())
-    assert len(files) == 2 + 1 + 2 * 15  # dataset.json and annotations.json, sequence.json, 15 rgb and 15 depth frames
-    for name in files:
-        assert (tmp_path / "reference" / name).read_bytes() == (tmp_path / "other" / name).read_bytes(), name
+    _assert_same_files(tmp_path / "reference", tmp_path / "other", sequences=1, frames=15)
 
 
 @pytest.mark.skipif(not PINNABLE, reason="needs an x86-64 CPU with AVX2 and FMA, and a NumPy on OpenBLAS")

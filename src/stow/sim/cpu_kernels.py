@@ -5,10 +5,11 @@ OpenCV run AVX-512 code where the CPU has it (e.g. NumPy's float64 exp and log: 
 Their results differ from the AVX2 kernels' in the last bits. The generator's small matrix
 products feed OpenBLAS's bits into the physics, which amplifies them until objects settle
 elsewhere: forced onto another OpenBLAS kernel, an AMD EPYC changes the first tabletop test
-sequence from frame 6 on, and by frame 9 its objects stand elsewhere. That is the likely reason, not confirmed on such a machine, why an
-Intel Xeon made another 15-frame tabletop test set from the same seed (docs/results.md). The
-libraries read their choice from the environment when they load, so `generate` makes its sequences
-in worker processes whose environment names the AVX2 kernels (`reference_environment`).
+sequence from frame 6 on, and by frame 9 its objects stand elsewhere. That is the likely reason,
+not confirmed on such a machine, why an Intel Xeon made another 15-frame tabletop test set from
+the same seed (docs/results.md). The libraries read their choice from the environment when they
+load, so `generate` makes its sequences in worker processes whose environment names the AVX2
+kernels (`reference_environment`).
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ try:
 except ImportError:  # NumPy 1
     from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
-REFERENCE_OPENBLAS = "Haswell"  # OpenBLAS's AVX2 + FMA kernels: NumPy's OpenBLAS picks them itself on an AMD EPYC (Zen 1-3)
-NUMPY_AVX512 = tuple(t for t in __cpu_dispatch__ if "AVX512" in t or t == "X86_V4")  # NumPy's names for its AVX-512 code
+REFERENCE_OPENBLAS = "Haswell"  # OpenBLAS's AVX2 + FMA kernels; NumPy's OpenBLAS picks them itself on AMD Zen 1-3
+NUMPY_AVX512 = tuple(t for t in __cpu_dispatch__ if "AVX512" in t or t == "X86_V4")  # NumPy's names for its AVX-512
 
 
 def opencv_avx512(features_line: str, in_use: bool) -> list[str]:
@@ -47,11 +48,16 @@ def reference_environment() -> dict[str, str] | None:
     return env
 
 
+def loaded_blas() -> list[dict]:
+    """threadpoolctl's record of each BLAS library this process has loaded."""
+    return [lib for lib in threadpoolctl.threadpool_info() if lib["user_api"] == "blas"]
+
+
 def runs_reference_kernels() -> bool:
     """Whether this process computes with the reference kernels: every loaded BLAS is an OpenBLAS
     on its Haswell kernels, and neither NumPy nor OpenCV runs AVX-512 code. False, for instance,
     for a NumPy built on MKL, which picks its own kernels whatever OPENBLAS_CORETYPE says."""
-    blas = [lib for lib in threadpoolctl.threadpool_info() if lib["user_api"] == "blas"]
+    blas = loaded_blas()
     return (reference_environment() is not None and bool(blas)
             and all(lib["internal_api"] == "openblas" and lib.get("architecture") == REFERENCE_OPENBLAS for lib in blas)
             and not any(__cpu_features__.get(t) for t in NUMPY_AVX512)

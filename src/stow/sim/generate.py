@@ -417,7 +417,7 @@ def _start_worker(parent: int, pinned: bool) -> None:
     _die_with_parent(parent)
     if pinned and not cpu_kernels.runs_reference_kernels():
         warnings.warn("stow generate's worker does not run the pinned numeric kernels (src/stow/sim/cpu_kernels.py; "
-                      "e.g. NumPy built on MKL): its sequences may differ from other CPUs'", stacklevel=1)
+                      "e.g. NumPy built on MKL): its sequences may differ from other CPUs'")
 
 
 def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int, int] = (0, 1), progress: bool = True) -> Path:
@@ -446,7 +446,8 @@ def generate(cfg: GenerateConfig, out: Path, workers: int = 1, shard: tuple[int,
         reference = cpu_kernels.reference_environment()
         if reference is None:
             warnings.warn("this CPU has no AVX2 and FMA, so stow generate runs other numeric kernels than the ones "
-                          "the published datasets were made with; a seed's sequences may differ from theirs", stacklevel=2)
+                          "the published datasets were made with; a seed's sequences may differ from theirs",
+                          stacklevel=2)
         try:
             if workers <= 1 and reference is None:
                 for k in missing:
