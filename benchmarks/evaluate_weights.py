@@ -19,6 +19,7 @@ import statistics
 import time
 from pathlib import Path
 
+from stow.config import SIMILARITIES
 from stow.data import ytvis
 from stow.eval.evaluate import evaluate, format_table, percent
 from stow.methods import load_tracker
@@ -41,7 +42,8 @@ def track_all(weights: Path, gt: dict, data: Path, similarity: str | None, sheet
         results += results_entries(tracks, video["id"])
         if k == 0 and sheet:
             save_png(sheet, tracks_sheet(images, tracks))
-    print(f"# {weights} on {data}: {len(gt['videos'])} videos, similarity={tracker.settings.similarity}")
+    print(f"# {weights} on {data}: {len(gt['videos'])} videos, similarity={tracker.settings.similarity}, "
+          f"overlap_weight={tracker.settings.overlap_weight}")
     print(f"# tracking: median {statistics.median(seconds):.2f} s per {gt['videos'][0]['length']}-frame sequence")
     return results
 
@@ -83,7 +85,7 @@ def main() -> None:
     parser.add_argument("--weights", type=Path, nargs="+", required=True)
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--sheet", type=Path, help="draw the first video's tracks here (one weights file only)")
-    parser.add_argument("--similarity", choices=["max", "latest"], help="default: the weights' tracker setting")
+    parser.add_argument("--similarity", choices=SIMILARITIES, help="default: the weights' tracker setting")
     parser.add_argument("--blocks", type=int, metavar="N", help="also score each run of N consecutive videos")
     args = parser.parse_args()
     if args.sheet and len(args.weights) > 1:

@@ -1,21 +1,24 @@
-"""Choose a STOW weights file's tracker thresholds on a validation set, and write them into the file.
+"""Choose a STOW weights file's tracker settings on a validation set, and write them into the file.
 
 The paper's delta_score 0.6 and delta_match 0.2 were chosen for its network; a smaller network,
 trained for fewer steps, is less sure of its objects, and its best thresholds differ. This script
 decodes every validation video once, then associates the tokens under each (delta_score,
-delta_match) of a grid and scores the tracks with the video AP of `stow eval`. The validation set
-must not be the test set the figures are reported on: use another seed, e.g.
+delta_match, similarity rule, overlap weight) of a grid and scores the tracks with the video AP
+of `stow eval`. The rule and the weight default to the file's own, so only the thresholds are
+swept unless `--similarities` or `--overlaps` name more. The validation set must not be the test
+set the figures are reported on: use another seed, e.g.
 
     stow generate --scene tabletop --split test --sequences 50 --seed 200 --out VAL
     python benchmarks/tune_tracker.py --weights W --data VAL --write W
 
-`--write` stores the best pair (by video AP50, then AP) in the file's tracker settings, which
+`--write` stores the best settings (by video AP50, then AP) in the file's tracker settings, which
 `stow track` uses unless told otherwise; the network's tensors are copied unchanged.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -23,6 +26,7 @@ from pathlib import Path
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
+from stow.config import SIMILARITIES, TrackerConfig
 from stow.data import ytvis
 from stow.eval.inputs import load_inputs
 from stow.eval.vis_ap import ap_figures, match_tracks
@@ -35,16 +39,20 @@ from stow.track.tracks import Track
 from stow.weights import read_metadata, tracker_settings
 
 
-def associate(tokens_per_frame: list[list], delta_score: float, delta_match: float, similarity: str) -> list[Track]:
-    associator = Associator(delta_score, delta_match, similarity)
+SWEPT = ("delta_score", "delta_match", "similarity", "overlap_weight")  # the settings a grid point holds
+
+
+def associate(tokens_per_frame: list[list], settings: TrackerConfig) -> list[Track]:
+    associator = Associator.of(settings)
     for tokens in tokens_per_frame:
         associator.step(tokens)
     return associated_tracks(associator, len(tokens_per_frame))
 
 
-def sweep(weights: Path, data: Path, scores: list[float], matches: list[float]) -> dict[tuple[float, float], dict]:
-    """Video AP figures for every (delta_score, delta_match) on the dataset."""
-    tracker = load_tracker(weights)  # with the file's own window and similarity rule
+def sweep(weights: Path, data: Path, scores: list[float], matches: list[float], similarities: list[str],
+          overlaps: list[float]) -> dict[tuple, dict]:
+    """Video AP figures for every (delta_score, delta_match, similarity, overlap_weight) on the dataset."""
+    tracker = load_tracker(weights)  # with the file's own window
     gt = ytvis.load(data / "annotations.json")
     videos = []
     for video in tqdm(gt["videos"], desc="decoding", unit="video"):
@@ -55,18 +63,18 @@ def sweep(weights: Path, data: Path, scores: list[float], matches: list[float]) 
         tokens = {vid: [frame_tokens(final, t, shape, delta_score, k, tracker.settings.mask_threshold)
                         for k, ((final, t), shape)
                         in enumerate(zip(frames, shapes))] for vid, shapes, frames in videos}
-        for delta_match in matches:
-            results = [entry for vid, shapes, _ in videos for entry in results_entries(
-                associate(tokens[vid], delta_score, delta_match, tracker.settings.similarity), vid)]
-            figures[delta_score, delta_match] = ap_figures(match_tracks(load_inputs(gt, results)))
+        for point in itertools.product([delta_score], matches, similarities, overlaps):
+            settings = replace(tracker.settings, **dict(zip(SWEPT, point)))
+            results = [entry for vid, _, _ in videos for entry in results_entries(associate(tokens[vid], settings), vid)]
+            figures[point] = ap_figures(match_tracks(load_inputs(gt, results)))
     return figures
 
 
-def write_settings(weights: Path, out: Path, delta_score: float, delta_match: float, chosen_on: str) -> None:
-    """A copy of `weights` whose tracker settings hold the chosen thresholds, and the name of the
-    dataset they were chosen on."""
+def write_settings(weights: Path, out: Path, point: tuple, chosen_on: str) -> None:
+    """A copy of `weights` whose tracker settings hold the chosen grid point, and the name of the
+    dataset it was chosen on."""
     metadata = read_metadata(weights)
-    settings = replace(tracker_settings(weights), delta_score=delta_score, delta_match=delta_match)
+    settings = replace(tracker_settings(weights), **dict(zip(SWEPT, point)))
     metadata.update(tracker=json.dumps(asdict(settings)), tracker_chosen_on=chosen_on)
     tensors = load_file(str(weights))
     atomic_write(out, lambda tmp: save_file(tensors, tmp, metadata=metadata))
@@ -78,17 +86,22 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True, help="a validation dataset (not the test set)")
     parser.add_argument("--scores", type=float, nargs="+", default=[0.5, 0.6, 0.7, 0.8, 0.9])
     parser.add_argument("--matches", type=float, nargs="+", default=[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7])
-    parser.add_argument("--write", type=Path, help="write the weights with the best thresholds here (may be --weights)")
+    parser.add_argument("--similarities", nargs="+", choices=SIMILARITIES, help="default: the file's rule")
+    parser.add_argument("--overlaps", type=float, nargs="+", help="overlap weights (default: the file's)")
+    parser.add_argument("--write", type=Path, help="write the weights with the best settings here (may be --weights)")
     args = parser.parse_args()
-    figures = sweep(args.weights, args.data, args.scores, args.matches)
-    print("delta_score delta_match  video AP50  video AP")
-    for (delta_score, delta_match), f in sorted(figures.items()):
-        print(f"{delta_score:11.2f} {delta_match:11.2f} {100 * f['AP50']:11.1f} {100 * f['AP']:9.1f}")
+    own = tracker_settings(args.weights)
+    figures = sweep(args.weights, args.data, args.scores, args.matches, args.similarities or [own.similarity],
+                    args.overlaps or [own.overlap_weight])
+    print("delta_score delta_match similarity overlap_weight  video AP50  video AP")
+    for (delta_score, delta_match, similarity, overlap), f in sorted(figures.items()):
+        print(f"{delta_score:11.2f} {delta_match:11.2f} {similarity:>10} {overlap:14.2f} {100 * f['AP50']:11.1f} "
+              f"{100 * f['AP']:9.1f}")
     best = max(figures, key=lambda key: (figures[key]["AP50"], figures[key]["AP"]))
-    print(f"best: delta_score {best[0]}, delta_match {best[1]} (video AP50 {100 * figures[best]['AP50']:.1f}, "
-          f"AP {100 * figures[best]['AP']:.1f})")
+    print("best: " + ", ".join(f"{name} {value}" for name, value in zip(SWEPT, best))
+          + f" (video AP50 {100 * figures[best]['AP50']:.1f}, AP {100 * figures[best]['AP']:.1f})")
     if args.write:
-        write_settings(args.weights, args.write, *best, chosen_on=args.data.resolve().name)
+        write_settings(args.weights, args.write, best, chosen_on=args.data.resolve().name)
         print(f"wrote {args.write}")
 
 

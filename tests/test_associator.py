@@ -1,5 +1,6 @@
 """The associator on hand-made tokens: identities survive reordering, new objects open trajectories,
-the false-alarm threshold decides between the two, and "max" differs from "latest" as documented."""
+the false-alarm threshold decides between the two, "max", "latest" and "mean" differ as documented,
+and the overlap term keeps the ids of objects that stay put."""
 
 from __future__ import annotations
 
@@ -64,8 +65,44 @@ def test_two_tokens_never_join_one_trajectory_in_a_frame():
     assert sorted(assoc.step(frame(1, A, unit(1, 0.05, 0)))) == [1, 2]
 
 
+def test_mean_rule_outvotes_one_odd_view():
+    """Seen as A twice and once as B, the object's mean points at A: a view like B joins it under the max
+    rule (cosine 1 with that member) but not under the mean (cosine 1/sqrt(5) = 0.45 < delta_match 0.5)."""
+    for rule, expected in (("max", [1]), ("mean", [2])):
+        assoc = Associator(similarity=rule, delta_match=0.5)
+        for t in range(3):
+            assoc.step(frame(t, A))
+        assoc.trajectories[0].members[-1].embedding = B
+        assert assoc.step(frame(3, B)) == expected
+
+
+def at(embedding, footprint, t):
+    return Token(frame=t, score=0.9, embedding=embedding, footprint=footprint)
+
+
+def test_overlap_keeps_the_ids_of_objects_that_stay_put():
+    """Two look-alike objects whose appearance drifts towards each other's: appearance alone swaps their
+    ids, the overlap of their footprints with where each was keeps them."""
+    left, right = np.zeros((4, 8), bool), np.zeros((4, 8), bool)
+    left[:, :4], right[:, 4:] = True, True
+    drifted = unit(0.8, 0.6, 0), unit(0.6, 0.8, 0)  # the left object now looks more like the right's first view
+    for weight, expected in ((0.0, [2, 1]), (0.5, [1, 2])):
+        assoc = Associator(overlap_weight=weight)
+        assoc.step([at(A, left, 0), at(B, right, 0)])
+        assert assoc.step([at(drifted[1], left, 1), at(drifted[0], right, 1)]) == expected
+
+
+def test_overlap_needs_footprints():
+    assoc = Associator(overlap_weight=0.5)
+    assoc.step(frame(0, A))  # nothing to compare with yet
+    with pytest.raises(ValueError, match="footprint"):
+        assoc.step(frame(1, A))
+
+
 def test_bad_rule_and_thresholds_are_refused():
     with pytest.raises(ValueError, match="similarity"):
-        Associator(similarity="mean")
+        Associator(similarity="median")
+    with pytest.raises(ValueError, match="overlap_weight"):
+        Associator(overlap_weight=-0.1)
     with pytest.raises(ValueError, match="delta_match must be a finite number"):
         Associator(delta_match=float("nan"))

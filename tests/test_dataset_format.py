@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -99,18 +100,48 @@ PINNABLE = cpu_kernels.reference_environment() is not None and any(
     lib["internal_api"] == "openblas" for lib in cpu_kernels.loaded_blas())
 
 
+FIRST_TEST_SEQUENCE = ("--scene", "tabletop", "--split", "test", "--sequences", "1", "--frames", "15",
+                       "--size", "160x120", "--seed", "100", "--workers", "1")
+PUBLISHED_SCENE = Path(__file__).parent / "reference" / "tabletop-test-seed100-sequence0-scene.json"
+
+
+def scene_record(sequence: dict) -> dict:
+    """What the physics decided in one sequence record: its objects and each frame's events and poses
+    (no camera, which follows the frame size, and no visibility, which the renderer measures)."""
+    video = sequence["video"]
+    return {"objects": [o["asset_id"] for o in video["objects"]],
+            "frames": [{"events": f["events"], "occluder": f["occluder"],
+                        "poses": {k: o["pose"] for k, o in f["objects"].items()}} for f in video["frames"]]}
+
+
+@pytest.fixture(scope="module")
+def first_test_sequence(tmp_path_factory):
+    """The first tabletop test sequence of seed 100, made by `stow generate` as a user would run it."""
+    out = tmp_path_factory.mktemp("reference")
+    _stow_generate_with({}, out, *FIRST_TEST_SEQUENCE)
+    return out
+
+
 @pytest.mark.skipif(not PINNABLE, reason="needs an x86-64 CPU with AVX2 and FMA, and a NumPy on OpenBLAS")
-def test_same_bytes_whatever_blas_kernels_the_process_loaded(tmp_path):
+def test_same_bytes_whatever_blas_kernels_the_process_loaded(tmp_path, first_test_sequence):
     """OpenBLAS picks its kernels per CPU; its AVX kernels (no FMA) run on any AVX2 CPU and stand in for another
     CPU's. Without the pinned worker environment, 17 of this sequence's 33 files differed."""
-    args = ("--scene", "tabletop", "--split", "test", "--sequences", "1", "--frames", "15", "--size", "160x120",
-            "--seed", "100", "--workers", "1")
-    _stow_generate_with({}, tmp_path / "reference", *args)
-    _stow_generate_with({"OPENBLAS_CORETYPE": "Sandybridge"}, tmp_path / "other", *args)
-    _assert_same_files(tmp_path / "reference", tmp_path / "other", sequences=1, frames=15)
+    _stow_generate_with({"OPENBLAS_CORETYPE": "Sandybridge"}, tmp_path / "other", *FIRST_TEST_SEQUENCE)
+    _assert_same_files(first_test_sequence, tmp_path / "other", sequences=1, frames=15)
 
 
 @pytest.mark.skipif(not PINNABLE, reason="needs an x86-64 CPU with AVX2 and FMA, and a NumPy on OpenBLAS")
+def test_this_cpu_makes_the_published_test_scenes(first_test_sequence):
+    """The objects, events and poses of the published tabletop test set's first sequence (an AVX2 AMD EPYC made
+    the set; an AVX-512 one, pinned, reproduced its figures to the last digit). A CPU whose physics drift
+    from the published data's fails here; before the pin an Intel Xeon's did from frame 8 on."""
+    ours = scene_record(json.loads((first_test_sequence / "videos/00000/sequence.json").read_text()))
+    published = json.loads(PUBLISHED_SCENE.read_text())
+    assert ours["objects"] == published["objects"]
+    for k, (mine, theirs) in enumerate(zip(ours["frames"], published["frames"], strict=True)):
+        assert mine == theirs, f"frame {k} differs from the published test set's: {mine} against {theirs}"
+
+
 def test_only_the_reference_kernels_count_as_pinned():
     check = "from stow.sim import cpu_kernels; print(cpu_kernels.runs_reference_kernels())"
     def pinned(env: dict) -> str:

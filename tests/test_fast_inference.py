@@ -1,6 +1,6 @@
 """The inference speed-ups keep the tracker's output: the weighted-gather sampler computes what
 grid_sample does, and the shipped weights give the masks and ids of the plain computation (the
-training forward, whole-sequence attention, each token's mask made exclusive one at a time)."""
+training forward, whole-sequence attention, each token's mask made exclusive and coarsened one at a time)."""
 
 from __future__ import annotations
 
@@ -40,11 +40,14 @@ def plain_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score:
                           align_corners=False)[0].sigmoid()
     winner = (probs * scores[keep, None, None]).argmax(0)
     tokens = []
+    h, w = frame_shape
     for k, q in enumerate(keep.tolist()):
         own = probs[k] > 0.5
         exclusive = own & (winner == k)
         if own.sum() > 0 and exclusive.sum() >= 0.5 * own.sum():
-            tokens.append(Token(t, float(scores[q]), layer["track"][0, t, q].numpy(), exclusive.numpy()))
+            footprint = exclusive.float().reshape(h // 4, 4, w // 4, 4).mean((1, 3)) > 0.5  # 4x4 squares
+            tokens.append(Token(t, float(scores[q]), layer["track"][0, t, q].numpy(), exclusive.numpy(),
+                                footprint.numpy()))
     return tokens
 
 
@@ -55,7 +58,7 @@ def test_shipped_weights_track_as_the_plain_computation_does(tabletop_dir):
     with torch.enable_grad():  # the training forward: grid_sample, every layer's full-size masks
         final = tracker.model(prepare(images, tracker.input_size)[None])["layers"][-1]
     final = {k: v.detach() for k, v in final.items()}
-    associator = Associator(tracker.settings.delta_score, tracker.settings.delta_match, tracker.settings.similarity)
+    associator = Associator.of(tracker.settings)
     for t, image in enumerate(images):
         associator.step(plain_tokens(final, t, image.shape[:2], tracker.settings.delta_score))
     expected = {(trajectory.id, m.frame): m.payload for trajectory in associator.trajectories for m in trajectory.members}

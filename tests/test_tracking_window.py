@@ -70,7 +70,9 @@ def test_session_attends_to_the_most_recent_frames_and_keeps_no_masks(images):
         assert same_masks(seen, frame_masks(recent, min(t, 2))), f"frame {t}"
         assert len(session.features) == min(t + 1, 3)
     members = [m for trajectory in session.associator.trajectories for m in trajectory.members]
-    assert members and all(m.payload is None for m in members)  # a long session's bank holds no masks
+    assert members and all(m.payload is None and m.footprint is None for m in members)  # a long session's bank
+    h, w = images[0].shape[:2]
+    assert all(t.footprint.shape == (h / 4, w / 4) for t in session.associator.trajectories)  # one footprint each
 
 
 def test_the_window_travels_in_the_weights(tmp_path, tabletop_dir):

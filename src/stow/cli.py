@@ -222,7 +222,7 @@ def cmd_track(args) -> int:
     if shipped:
         args.weights = _shipped_weights_for_track(args)
     given = {"window": args.window, "delta_score": args.delta_score, "delta_match": args.delta_match,
-             "similarity": args.similarity, "mask_threshold": args.mask_threshold}
+             "similarity": args.similarity, "overlap_weight": args.overlap_weight, "mask_threshold": args.mask_threshold}
     tracker = load_tracker(args.weights, args.device, method=args.method, **{k: v for k, v in given.items() if v is not None})
     if shipped:
         from stow.pretrained import describe
@@ -321,6 +321,8 @@ def cmd_pick(args) -> int:
     return 0
 
 def build_parser() -> argparse.ArgumentParser:
+    from stow.config import SIMILARITIES  # light: no torch
+
     parser = argparse.ArgumentParser(prog="stow", description="Segment and track unseen objects across discrete frames.")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error, e.g. for a bug report")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -365,9 +367,13 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--mask-threshold", type=float, help="a pixel is in an object's mask where its mask probability "
                                                             "exceeds it (default: the weights' tracker settings, 0.5 "
                                                             "if none)")
-    track.add_argument("--similarity", choices=["max", "latest"],
-                       help="trajectory similarity: max over members (paper) or latest member (public code); "
-                            "default: the weights' tracker settings, max if none")
+    track.add_argument("--similarity", choices=SIMILARITIES,
+                       help="trajectory similarity: max over members (paper), latest member (public code) or the "
+                            "members' mean; default: the weights' tracker settings, max if none")
+    track.add_argument("--overlap-weight", type=float,
+                       help="added to the similarity times the IoU of a token's footprint with its trajectory's "
+                            "latest: objects that stay put keep their ids; 0 for a camera that moves between frames "
+                            "(default: the weights' tracker settings, 0 if none)")
     track.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (auto: cuda when present)")
     track.add_argument("--window", type=int, help="frames multi-frame attention spans: the sequence is decoded in "
                                                   "clips of this many (default: the weights' tracker settings)")

@@ -110,11 +110,15 @@ class TrackerConfig:
     window: int = 8  # multi-frame attention spans at most this many frames (docs/benchmarks.md: its video AP)
     delta_score: float = 0.6  # keep object tokens whose existence score exceeds it (the paper's value)
     delta_match: float = 0.2  # the similarity of a new trajectory: tokens matching no trajectory better start one
-    similarity: str = "max"  # a trajectory's similarity to a token: max over its members (paper) or its latest one
+    # a trajectory's similarity to a token: max over its members (paper), its latest one (public code) or its mean
+    similarity: str = "max"
+    # added to the similarity, times the IoU of the token's footprint with its trajectory's latest one: objects that
+    # stay put keep their ids (0, the paper: appearance alone; it assumes a camera that does not move)
+    overlap_weight: float = 0.0
     mask_threshold: float = 0.5  # a pixel is in an object's mask where its mask probability exceeds it
 
 
-SIMILARITIES = ("max", "latest")
+SIMILARITIES = ("max", "latest", "mean")
 
 
 @dataclass
@@ -228,12 +232,14 @@ def check_tracker(tracker: TrackerConfig, where: str = "tracker settings") -> No
     for name in ("delta_score", "delta_match"):  # NaN compares false with everything: it would keep or drop every token
         if not math.isfinite(getattr(tracker, name)):
             raise ValueError(f"{where}: tracker.{name} must be a finite number, not {getattr(tracker, name)}")
+    if not 0.0 <= tracker.overlap_weight < math.inf:  # NaN fails too
+        raise ValueError(f"{where}: tracker.overlap_weight must be a finite number, at least 0, not {tracker.overlap_weight}")
     if not 0.0 <= tracker.mask_threshold < 1.0:  # NaN fails too
         raise ValueError(f"{where}: tracker.mask_threshold must be a probability from 0 up to 1, "
                          f"not {tracker.mask_threshold}")
     if tracker.similarity not in SIMILARITIES:
-        raise ValueError(f"{where}: tracker.similarity must be 'max' (the paper) or 'latest' (the public code), "
-                         f"not {tracker.similarity!r}")
+        raise ValueError(f"{where}: tracker.similarity must be 'max' (the paper), 'latest' (the public code) or "
+                         f"'mean', not {tracker.similarity!r}")
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Config:

@@ -19,11 +19,11 @@ FILES = {  # (scene, depth) -> file name in FOLDER
 
 # The lowest video AP50 each shipped file may score in tests/test_pretrained.py (two fresh
 # 6-frame sequences of its scene), set well under its measured figure; a new file needs a line.
-MIN_VIDEO_AP50 = {
-    "tabletop-rgb.safetensors": 0.25,  # measured 0.691 on the 50 realistic 15-frame test sequences
-    "tabletop-rgbd.safetensors": 0.25,  # measured 0.679 on the same
-    "shelf-rgb.safetensors": 0.3,  # measured 0.847 on the 50 realistic 5-frame test sequences
-    "shelf-rgbd.safetensors": 0.3,  # measured 0.853 on the same
+MIN_VIDEO_AP50 = {  # measured: on the 200 realistic test sequences of docs/results.md, 15 frames (tabletop) or 5 (shelf)
+    "tabletop-rgb.safetensors": 0.25,  # measured 0.822
+    "tabletop-rgbd.safetensors": 0.25,  # measured 0.756
+    "shelf-rgb.safetensors": 0.3,  # measured 0.842
+    "shelf-rgbd.safetensors": 0.3,  # measured 0.849
 }
 
 

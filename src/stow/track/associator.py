@@ -7,7 +7,13 @@ one false-alarm row per token at the constant similarity delta_match; tokens ass
 false-alarm row open new trajectories.
 
 The paper's public code compares only each trajectory's latest member; `similarity="latest"`
-reproduces that.
+reproduces that. `similarity="mean"` compares the token with the mean of the trajectory's members
+(its direction), which one odd view moves less than it moves the max.
+
+A further cue, off by default as in the paper: `overlap_weight` adds that weight times the IoU of
+the token's footprint (its mask, coarsened) with its trajectory's latest one, so an object that
+stays where it was keeps its id when its appearance drifts. It needs a camera that stays put
+between frames; a moved object gets no bonus and is matched on appearance alone.
 """
 
 from __future__ import annotations
@@ -28,12 +34,14 @@ class Token:
     score: float
     embedding: np.ndarray
     payload: object = None  # e.g. the token's mask; the associator never looks at it
+    footprint: np.ndarray | None = None  # where it is in its frame, a boolean map of one size for a sequence
 
 
 @dataclass
 class Trajectory:
     id: int
     members: list[Token] = field(default_factory=list)
+    footprint: np.ndarray | None = None  # its latest member's, kept when members drop theirs
 
     @property
     def score(self) -> float:
@@ -42,20 +50,44 @@ class Trajectory:
 
 class Associator:
     def __init__(self, delta_score: float = TrackerConfig.delta_score, delta_match: float = TrackerConfig.delta_match,
-                 similarity: str = TrackerConfig.similarity):
-        check_tracker(TrackerConfig(delta_score=delta_score, delta_match=delta_match, similarity=similarity),
-                      "associator")
+                 similarity: str = TrackerConfig.similarity, overlap_weight: float = TrackerConfig.overlap_weight):
+        check_tracker(TrackerConfig(delta_score=delta_score, delta_match=delta_match, similarity=similarity,
+                                    overlap_weight=overlap_weight), "associator")
         self.delta_score, self.delta_match, self.similarity = delta_score, delta_match, similarity
+        self.overlap_weight = overlap_weight
         self.trajectories: list[Trajectory] = []
 
-    def _similarity(self, embeddings: np.ndarray) -> np.ndarray:
-        """[trajectories, tokens] similarities under the chosen rule."""
+    @classmethod
+    def of(cls, settings: TrackerConfig) -> Associator:
+        """An associator with a tracker's settings."""
+        return cls(settings.delta_score, settings.delta_match, settings.similarity, settings.overlap_weight)
+
+    def _similarity(self, tokens: list[Token]) -> np.ndarray:
+        """[trajectories, tokens] similarities under the chosen rule, plus the overlap term."""
+        embeddings = np.stack([t.embedding for t in tokens]).astype(np.float64)
         rows = []
         for trajectory in self.trajectories:
+            if self.similarity == "mean":
+                mean = np.sum([m.embedding for m in trajectory.members], axis=0)
+                rows.append(mean / np.linalg.norm(mean) @ embeddings.T)
+                continue
             members = [trajectory.members[-1]] if self.similarity == "latest" else trajectory.members
             bank = np.stack([m.embedding for m in members])
             rows.append((bank @ embeddings.T).max(axis=0))
-        return np.array(rows).reshape(len(self.trajectories), len(embeddings))
+        similarity = np.array(rows).reshape(len(self.trajectories), len(tokens))
+        if self.overlap_weight and self.trajectories:
+            similarity += self.overlap_weight * self._overlap(tokens)
+        return similarity
+
+    def _overlap(self, tokens: list[Token]) -> np.ndarray:
+        """[trajectories, tokens] IoU of each token's footprint with each trajectory's latest one."""
+        if any(t.footprint is None for t in tokens):
+            raise ValueError("overlap_weight needs every token's footprint (Token.footprint)")
+        ours = np.stack([t.footprint.ravel() for t in tokens]).astype(np.float32)
+        theirs = np.stack([t.footprint.ravel() for t in self.trajectories]).astype(np.float32)
+        intersection = theirs @ ours.T
+        union = theirs.sum(1)[:, None] + ours.sum(1)[None, :] - intersection
+        return intersection / np.maximum(union, 1)
 
     def step(self, tokens: list[Token]) -> list[int]:
         """Associate one frame's tokens; returns the trajectory id of each kept token, in the order
@@ -64,8 +96,8 @@ class Associator:
         ids = [-1] * len(tokens)
         if not kept:
             return ids
-        embeddings = np.stack([tokens[k].embedding for k in kept]).astype(np.float64)
-        similarity = np.vstack([self._similarity(embeddings), np.full((len(kept), len(kept)), self.delta_match)])
+        similarity = np.vstack([self._similarity([tokens[k] for k in kept]),
+                                np.full((len(kept), len(kept)), self.delta_match)])
         rows, cols = linear_sum_assignment(-similarity)
         existing = len(self.trajectories)
         for row, col in sorted(zip(rows, cols), key=lambda rc: rc[1]):
@@ -76,5 +108,6 @@ class Associator:
                 trajectory = Trajectory(id=len(self.trajectories) + 1)
                 self.trajectories.append(trajectory)
             trajectory.members.append(token)
+            trajectory.footprint = token.footprint
             ids[kept[col]] = trajectory.id
         return ids

@@ -10,11 +10,13 @@ memory is bounded and a session's cost per step stops growing, whatever the leng
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from stow.config import TrackerConfig, check_tracker
 from stow.data.images import network_depth, network_rgb
@@ -24,6 +26,7 @@ from stow.track.readout import mask_probabilities, object_scores
 from stow.track.tracks import Track
 
 ENCODE_CHUNK = 4  # frames encoded at once: larger batches leave the cache and gain nothing (docs/benchmarks.md)
+FOOTPRINT_STRIDE = 4  # a token's footprint is its mask coarsened this many times each way: 1/16 of the memory
 
 
 @dataclass
@@ -80,7 +83,8 @@ def frame_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score:
     Masks are made exclusive as in Mask2Former's instance inference: each pixel goes to the token
     with the highest score x mask probability, if that probability exceeds mask_threshold; a token that keeps
     less than half of its own mask was a duplicate and is dropped. Only the kept tokens' masks are
-    resized, and all of them are made exclusive and counted at once.
+    resized, and all of them are made exclusive and counted at once. Each token's footprint, for the
+    associator's overlap term, is its exclusive mask averaged over FOOTPRINT_STRIDE-pixel squares.
     """
     scores = object_scores(layer["logits"][0, t])
     keep = torch.nonzero(scores > delta_score).flatten()
@@ -91,9 +95,12 @@ def frame_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score:
     winner = first_argmax(probs.mul_(scores[keep, None, None]))
     exclusive = own & (winner == torch.arange(len(keep), device=winner.device)[:, None, None])
     own_area, exclusive_area = own.count_nonzero((1, 2)).tolist(), exclusive.count_nonzero((1, 2)).tolist()
+    coarse = tuple(math.ceil(side / FOOTPRINT_STRIDE) for side in frame_shape)
+    footprints = (F.adaptive_avg_pool2d(exclusive.float(), coarse) > 0.5).cpu().numpy()
     exclusive, embeddings = exclusive.cpu().numpy(), layer["track"][0, t, keep].float().cpu().numpy()
     frame = t if frame is None else frame
-    return [Token(frame=frame, score=float(scores[q]), embedding=embeddings[k], payload=exclusive[k])
+    return [Token(frame=frame, score=float(scores[q]), embedding=embeddings[k], payload=exclusive[k],
+                  footprint=footprints[k])
             for k, q in enumerate(keep.tolist()) if own_area[k] and exclusive_area[k] >= 0.5 * own_area[k]]
 
 
@@ -137,7 +144,7 @@ class STOWTracker:
         if not images:
             raise ValueError("track() needs at least one frame")
         settings = self.settings
-        associator = Associator(settings.delta_score, settings.delta_match, settings.similarity)
+        associator = Associator.of(settings)
         for t, (final, index) in enumerate(self.decoded_frames(images, depths)):
             associator.step(frame_tokens(final, index, images[t].shape[:2], settings.delta_score, t,
                                          settings.mask_threshold))
@@ -170,7 +177,8 @@ class TrackingSession:
     Each frame's backbone and pixel-decoder features are computed once and kept for the `window`
     most recent frames; the transformer decoder reruns over those, so the newest frame's queries
     attend to theirs. The trajectory bank keeps every past token's embedding and score as it was
-    when its frame was the newest (its mask goes to the caller only), for ids over the whole session.
+    when its frame was the newest (its mask goes to the caller only), for ids over the whole session,
+    and each trajectory's latest footprint.
     """
 
     def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None):
@@ -178,7 +186,7 @@ class TrackingSession:
         check_stow_network(model)
         check_tracker(settings)
         self.model, self.input_size, self.settings = model.eval(), input_size, settings
-        self.associator = Associator(settings.delta_score, settings.delta_match, settings.similarity)
+        self.associator = Associator.of(settings)
         self.features: deque[FrameFeatures] = deque(maxlen=settings.window)
         self.frames_seen = 0
         self.frame_shape: tuple[int, int] | None = None  # (h, w) of the first frame: a track's masks share one shape
@@ -198,6 +206,6 @@ class TrackingSession:
         self.frames_seen += 1
         ids = self.associator.step(tokens)
         seen = [SeenObject(id=i, score=tok.score, mask=tok.payload) for i, tok in zip(ids, tokens)]
-        for token in tokens:
-            token.payload = None  # the bank needs no masks: a long session's memory stays bounded
+        for token in tokens:  # the bank needs no masks, and only each trajectory's latest footprint, which it keeps:
+            token.payload = token.footprint = None  # a long session's memory stays bounded
         return seen
