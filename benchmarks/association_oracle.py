@@ -5,8 +5,8 @@
 Decodes every video once, keeps each frame's tokens as the tracker does (the file's delta_score
 and mask read-out), then scores two associations of the same tokens with the video AP of `stow
 eval`: the file's own tracker settings, and an oracle that puts each token in the trajectory of
-the ground-truth object its mask overlaps most (IoU at least 0.5; at most one token per object and
-frame, the best) and leaves every other token on a trajectory of its own. The gap between the two
+the ground-truth object its mask overlaps most (IoU at least 0.5) and leaves every other token on a
+trajectory of its own. The gap between the two
 is what association loses; what remains under the oracle is segmentation's share.
 """
 
@@ -37,25 +37,19 @@ def truth_masks(gt: dict, video_id: int) -> dict[int, list[np.ndarray | None]]:
 
 
 def oracle_tracks(tokens_per_frame: list[list[Token]], truth: dict[int, list]) -> list[Track]:
-    """The tokens associated by their overlap with the ground truth."""
+    """The tokens associated by their overlap with the ground truth. A frame's masks are exclusive, so
+    no two of its tokens reach IoU 0.5 with one object (each would need more than half of it)."""
     groups: dict[int, list[Token]] = {}
     alone: list[list[Token]] = []
     for t, tokens in enumerate(tokens_per_frame):
-        best: dict[int, tuple[float, Token]] = {}
         for token in tokens:
             ious = {oid: (masks[t] & token.payload).sum() / max(1, (masks[t] | token.payload).sum())
                     for oid, masks in truth.items() if masks[t] is not None}
             oid = max(ious, key=ious.get, default=None)
-            if oid is None or ious[oid] < MIN_IOU:
+            if oid is None or ious[oid] < MIN_IOU or any(m.frame == t for m in groups.get(oid, [])):
                 alone.append([token])
-            elif oid not in best or ious[oid] > best[oid][0]:
-                if oid in best:
-                    alone.append([best[oid][1]])
-                best[oid] = (ious[oid], token)
             else:
-                alone.append([token])
-        for oid, (_, token) in best.items():
-            groups.setdefault(oid, []).append(token)
+                groups.setdefault(oid, []).append(token)
     associator = Associator()
     associator.trajectories = [Trajectory(id=k + 1, members=members)
                                for k, members in enumerate(list(groups.values()) + alone)]
@@ -79,7 +73,8 @@ def main() -> None:
     own, oracle = [], []
     for video in tqdm(gt["videos"], desc="tracking", unit="video"):
         images, depths = read_video(args.data, video, tracker.model.cfg.in_channels)
-        tokens = [frame_tokens(final, t, images[k].shape[:2], settings.delta_score, k, settings.mask_threshold)
+        tokens = [frame_tokens(final, t, images[k].shape[:2], settings.delta_score, k, settings.mask_threshold,
+                               footprints=settings.overlap_weight > 0)
                   for k, (final, t) in enumerate(tracker.decoded_frames(images, depths))]
         own += results_entries(own_tracks(tokens, Associator.of(settings)), video["id"])
         oracle += results_entries(oracle_tracks(tokens, truth_masks(gt, video["id"])), video["id"])

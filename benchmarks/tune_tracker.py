@@ -60,12 +60,14 @@ def sweep(weights: Path, data: Path, scores: list[float], matches: list[float], 
         videos.append((video["id"], [im.shape[:2] for im in images], list(tracker.decoded_frames(images, depths))))
     figures = {}
     for delta_score in tqdm(scores, desc="delta_score"):
-        tokens = {vid: [frame_tokens(final, t, shape, delta_score, k, tracker.settings.mask_threshold)
+        tokens = {vid: [frame_tokens(final, t, shape, delta_score, k, tracker.settings.mask_threshold,
+                                     footprints=any(overlaps))
                         for k, ((final, t), shape)
                         in enumerate(zip(frames, shapes))] for vid, shapes, frames in videos}
         for point in itertools.product([delta_score], matches, similarities, overlaps):
             settings = replace(tracker.settings, **dict(zip(SWEPT, point)))
-            results = [entry for vid, _, _ in videos for entry in results_entries(associate(tokens[vid], settings), vid)]
+            results = [entry for vid, _, _ in videos
+                       for entry in results_entries(associate(tokens[vid], settings), vid)]
             figures[point] = ap_figures(match_tracks(load_inputs(gt, results)))
     return figures
 

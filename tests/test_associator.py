@@ -92,11 +92,11 @@ def test_overlap_keeps_the_ids_of_objects_that_stay_put():
         assert assoc.step([at(drifted[1], left, 1), at(drifted[0], right, 1)]) == expected
 
 
-def test_overlap_needs_footprints():
+def test_overlap_needs_footprints_from_the_first_frame():
     assoc = Associator(overlap_weight=0.5)
-    assoc.step(frame(0, A))  # nothing to compare with yet
     with pytest.raises(ValueError, match="footprint"):
-        assoc.step(frame(1, A))
+        assoc.step(frame(0, A))  # a trajectory without one could never be compared later
+    assert Associator(overlap_weight=0.5).step([Token(frame=0, score=0.1, embedding=A)]) == [-1]  # dropped tokens: fine
 
 
 def test_bad_rule_and_thresholds_are_refused():

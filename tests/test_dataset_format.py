@@ -106,8 +106,9 @@ PUBLISHED_SCENE = Path(__file__).parent / "reference" / "tabletop-test-seed100-s
 
 
 def scene_record(sequence: dict) -> dict:
-    """What the physics decided in one sequence record: its objects and each frame's events and poses
-    (no camera, which follows the frame size, and no visibility, which the renderer measures)."""
+    """What one sequence record says happened: its objects and each frame's events and poses (not the
+    camera, which follows the frame size, nor the visible fractions, which are rendered; the occlusion
+    events read them at a fixed size, so these are the same at any frame size)."""
     video = sequence["video"]
     return {"objects": [o["asset_id"] for o in video["objects"]],
             "frames": [{"events": f["events"], "occluder": f["occluder"],

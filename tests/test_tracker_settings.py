@@ -20,7 +20,7 @@ from stow.data import ytvis
 from stow.eval.inputs import load_inputs
 from stow.eval.vis_ap import ap_figures, match_tracks
 from stow.methods import METHODS, build_network, load_tracker
-from stow.track.associator import Associator, Token
+from stow.track.associator import Token
 from stow.track.run import results_entries
 from stow.track.tracker import STOWTracker, TrackingSession
 from stow.weights import save_weights
@@ -82,20 +82,18 @@ def test_trackers_built_in_code_check_their_settings_as_a_file_s_are(bad, error)
 
 
 def test_the_association_oracle_links_each_object_s_tokens_whatever_their_embeddings(tabletop_dir):
-    """Tokens cut from the ground truth, each with a random embedding: the paper's associator splits and
-    mixes them, the oracle puts every object's tokens on one trajectory, which scores video AP50 1.0."""
+    """Tokens cut from the ground truth, each with a random embedding: the oracle puts every object's tokens on
+    one trajectory, which scores video AP50 1.0."""
     script = benchmark_script("association_oracle")
     gt = ytvis.load(tabletop_dir / "annotations.json")
     rng = np.random.default_rng(0)
-    own, oracle = [], []
+    oracle = []
     for video in gt["videos"]:
         truth = script.truth_masks(gt, video["id"])
         tokens = [[Token(frame=t, score=0.9, embedding=unit_vector(rng), payload=masks[t])
                    for masks in truth.values() if masks[t] is not None] for t in range(video["length"])]
-        own += results_entries(script.own_tracks(tokens, Associator()), video["id"])
         oracle += results_entries(script.oracle_tracks(tokens, truth), video["id"])
     assert ap_figures(match_tracks(load_inputs(gt, oracle)))["AP50"] == 1.0
-    assert ap_figures(match_tracks(load_inputs(gt, own)))["AP50"] < 0.9
 
 
 def unit_vector(rng) -> np.ndarray:

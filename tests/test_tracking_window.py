@@ -4,6 +4,7 @@ session the `window` most recent frames, and the window travels in the weights' 
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 from conftest import TINY_NETWORK, tiny_network, tiny_weights
@@ -62,7 +63,7 @@ def test_tracker_frames_see_only_their_clip(images):
 def test_session_attends_to_the_most_recent_frames_and_keeps_no_masks(images):
     """Step t of a session with window 3 segments frame t as the tracker does on frames t-2..t alone."""
     model = tiny_network()
-    session = TrackingSession(model, (64, 48), TrackerConfig(delta_score=0.0, window=3))
+    session = TrackingSession(model, (64, 48), TrackerConfig(delta_score=0.0, window=3, overlap_weight=0.5))
     for t, image in enumerate(images):
         seen = [obj.mask for obj in session.step(image)]
         recent = STOWTracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3))
@@ -71,8 +72,8 @@ def test_session_attends_to_the_most_recent_frames_and_keeps_no_masks(images):
         assert len(session.features) == min(t + 1, 3)
     members = [m for trajectory in session.associator.trajectories for m in trajectory.members]
     assert members and all(m.payload is None and m.footprint is None for m in members)  # a long session's bank
-    h, w = images[0].shape[:2]
-    assert all(t.footprint.shape == (h / 4, w / 4) for t in session.associator.trajectories)  # one footprint each
+    coarse = tuple(math.ceil(side / 4) for side in images[0].shape[:2])
+    assert all(t.footprint.shape == coarse for t in session.associator.trajectories)  # and one footprint each
 
 
 def test_the_window_travels_in_the_weights(tmp_path, tabletop_dir):

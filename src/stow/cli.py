@@ -222,7 +222,8 @@ def cmd_track(args) -> int:
     if shipped:
         args.weights = _shipped_weights_for_track(args)
     given = {"window": args.window, "delta_score": args.delta_score, "delta_match": args.delta_match,
-             "similarity": args.similarity, "overlap_weight": args.overlap_weight, "mask_threshold": args.mask_threshold}
+             "similarity": args.similarity, "overlap_weight": args.overlap_weight,
+             "mask_threshold": args.mask_threshold}
     tracker = load_tracker(args.weights, args.device, method=args.method, **{k: v for k, v in given.items() if v is not None})
     if shipped:
         from stow.pretrained import describe
@@ -371,9 +372,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="trajectory similarity: max over members (paper), latest member (public code) or the "
                             "members' mean; default: the weights' tracker settings, max if none")
     track.add_argument("--overlap-weight", type=float,
-                       help="added to the similarity times the IoU of a token's footprint with its trajectory's "
-                            "latest: objects that stay put keep their ids; 0 for a camera that moves between frames "
-                            "(default: the weights' tracker settings, 0 if none)")
+                       help="W x the IoU of a token's footprint with its trajectory's latest is added to their "
+                            "similarity, so objects that stay put keep their ids; 0 for a camera that moves between "
+                            "frames (default: the weights' tracker settings, 0 if none)")
     track.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (auto: cuda when present)")
     track.add_argument("--window", type=int, help="frames multi-frame attention spans: the sequence is decoded in "
                                                   "clips of this many (default: the weights' tracker settings)")

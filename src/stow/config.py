@@ -233,7 +233,8 @@ def check_tracker(tracker: TrackerConfig, where: str = "tracker settings") -> No
         if not math.isfinite(getattr(tracker, name)):
             raise ValueError(f"{where}: tracker.{name} must be a finite number, not {getattr(tracker, name)}")
     if not 0.0 <= tracker.overlap_weight < math.inf:  # NaN fails too
-        raise ValueError(f"{where}: tracker.overlap_weight must be a finite number, at least 0, not {tracker.overlap_weight}")
+        raise ValueError(f"{where}: tracker.overlap_weight must be a finite number, at least 0, "
+                         f"not {tracker.overlap_weight}")
     if not 0.0 <= tracker.mask_threshold < 1.0:  # NaN fails too
         raise ValueError(f"{where}: tracker.mask_threshold must be a probability from 0 up to 1, "
                          f"not {tracker.mask_threshold}")

@@ -86,7 +86,7 @@ METHODS = {m.name: m for m in (
            training=("model.multi_frame=false",), run="stow-single-frame", requires={"multi_frame": False},
            paper={"shelf_real": (51.8, 78.7), "tabletop_real": (44.4, 68.5)}),
     Method("stow-latest-member", "STOW, latest-member similarity (public code's rule)", STOWTracker,
-           settings={"similarity": "latest"}),
+           settings={"similarity": "latest", "overlap_weight": 0.0}),  # the public code's rule, whatever the file's
     Method("minvis", "MinVIS", MinVIS, training=FRAME_LOSSES_ONLY, run="per-frame", requires={"multi_frame": False},
            paper={"shelf_real": (6.3, 21.2), "tabletop_real": (0.7, 0.0), "tabletop_syn": (0.3, 2.6),
                   "tabletop_syn_image": (82.4, 91.8)}),

@@ -13,7 +13,9 @@ reproduces that. `similarity="mean"` compares the token with the mean of the tra
 A further cue, off by default as in the paper: `overlap_weight` adds that weight times the IoU of
 the token's footprint (its mask, coarsened) with its trajectory's latest one, so an object that
 stays where it was keeps its id when its appearance drifts. It needs a camera that stays put
-between frames; a moved object gets no bonus and is matched on appearance alone.
+between frames; a moved object gets no bonus and is matched on appearance alone. The risk is the
+converse: a new object put where a removed one stood gets the bonus of the old trajectory (whose
+footprint stays until it is seen again), and takes its id unless its appearance says otherwise.
 """
 
 from __future__ import annotations
@@ -81,8 +83,6 @@ class Associator:
 
     def _overlap(self, tokens: list[Token]) -> np.ndarray:
         """[trajectories, tokens] IoU of each token's footprint with each trajectory's latest one."""
-        if any(t.footprint is None for t in tokens):
-            raise ValueError("overlap_weight needs every token's footprint (Token.footprint)")
         ours = np.stack([t.footprint.ravel() for t in tokens]).astype(np.float32)
         theirs = np.stack([t.footprint.ravel() for t in self.trajectories]).astype(np.float32)
         intersection = theirs @ ours.T
@@ -96,6 +96,8 @@ class Associator:
         ids = [-1] * len(tokens)
         if not kept:
             return ids
+        if self.overlap_weight and any(tokens[k].footprint is None for k in kept):
+            raise ValueError("overlap_weight needs every token's footprint (Token.footprint)")
         similarity = np.vstack([self._similarity([tokens[k] for k in kept]),
                                 np.full((len(kept), len(kept)), self.delta_match)])
         rows, cols = linear_sum_assignment(-similarity)

@@ -76,15 +76,17 @@ def check_stow_network(model) -> None:
 
 
 def frame_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score: float,
-                 frame: int | None = None, mask_threshold: float = TrackerConfig.mask_threshold) -> list[Token]:
+                 frame: int | None = None, mask_threshold: float = TrackerConfig.mask_threshold,
+                 footprints: bool = False) -> list[Token]:
     """Tokens of frame t of a decoded clip above delta_score, each carrying its mask at the frame's
     own shape (H, W); `frame` is their frame number in the whole sequence (default t).
 
     Masks are made exclusive as in Mask2Former's instance inference: each pixel goes to the token
     with the highest score x mask probability, if that probability exceeds mask_threshold; a token that keeps
     less than half of its own mask was a duplicate and is dropped. Only the kept tokens' masks are
-    resized, and all of them are made exclusive and counted at once. Each token's footprint, for the
-    associator's overlap term, is its exclusive mask averaged over FOOTPRINT_STRIDE-pixel squares.
+    resized, and all of them are made exclusive and counted at once. With `footprints`, each token
+    also carries one for the associator's overlap term: its exclusive mask averaged over
+    FOOTPRINT_STRIDE-pixel squares, cut at a half.
     """
     scores = object_scores(layer["logits"][0, t])
     keep = torch.nonzero(scores > delta_score).flatten()
@@ -96,11 +98,11 @@ def frame_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score:
     exclusive = own & (winner == torch.arange(len(keep), device=winner.device)[:, None, None])
     own_area, exclusive_area = own.count_nonzero((1, 2)).tolist(), exclusive.count_nonzero((1, 2)).tolist()
     coarse = tuple(math.ceil(side / FOOTPRINT_STRIDE) for side in frame_shape)
-    footprints = (F.adaptive_avg_pool2d(exclusive.float(), coarse) > 0.5).cpu().numpy()
+    coarsened = (F.adaptive_avg_pool2d(exclusive.float(), coarse) > 0.5).cpu().numpy() if footprints else None
     exclusive, embeddings = exclusive.cpu().numpy(), layer["track"][0, t, keep].float().cpu().numpy()
     frame = t if frame is None else frame
     return [Token(frame=frame, score=float(scores[q]), embedding=embeddings[k], payload=exclusive[k],
-                  footprint=footprints[k])
+                  footprint=None if coarsened is None else coarsened[k])
             for k, q in enumerate(keep.tolist()) if own_area[k] and exclusive_area[k] >= 0.5 * own_area[k]]
 
 
@@ -147,7 +149,7 @@ class STOWTracker:
         associator = Associator.of(settings)
         for t, (final, index) in enumerate(self.decoded_frames(images, depths)):
             associator.step(frame_tokens(final, index, images[t].shape[:2], settings.delta_score, t,
-                                         settings.mask_threshold))
+                                         settings.mask_threshold, footprints=settings.overlap_weight > 0))
         return associated_tracks(associator, len(images))
 
     @torch.no_grad()
@@ -202,7 +204,8 @@ class TrackingSession:
         self.features.append(self.model.encode(frame))
         final = self.model.decode(list(self.features), final_only=True)["layers"][-1]
         tokens = frame_tokens(final, len(self.features) - 1, image.shape[:2], self.settings.delta_score,
-                              self.frames_seen, self.settings.mask_threshold)
+                              self.frames_seen, self.settings.mask_threshold,
+                              footprints=self.settings.overlap_weight > 0)
         self.frames_seen += 1
         ids = self.associator.step(tokens)
         seen = [SeenObject(id=i, score=tok.score, mask=tok.payload) for i, tok in zip(ids, tokens)]
