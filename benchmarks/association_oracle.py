@@ -6,8 +6,8 @@ Decodes every video once, keeps each frame's tokens as the tracker does (the fil
 and mask read-out), then scores two associations of the same tokens with the video AP of `stow
 eval`: the file's own tracker settings, and an oracle that puts each token in the trajectory of
 the ground-truth object its mask overlaps most (IoU at least 0.5) and leaves every other token on a
-trajectory of its own. The gap between the two
-is what association loses; what remains under the oracle is segmentation's share.
+trajectory of its own. The gap between the two is what association loses; what remains under the
+oracle is segmentation's share.
 """
 
 from __future__ import annotations

@@ -97,8 +97,10 @@ def frame_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score:
     winner = first_argmax(probs.mul_(scores[keep, None, None]))
     exclusive = own & (winner == torch.arange(len(keep), device=winner.device)[:, None, None])
     own_area, exclusive_area = own.count_nonzero((1, 2)).tolist(), exclusive.count_nonzero((1, 2)).tolist()
-    coarse = tuple(math.ceil(side / FOOTPRINT_STRIDE) for side in frame_shape)
-    coarsened = (F.adaptive_avg_pool2d(exclusive.float(), coarse) > 0.5).cpu().numpy() if footprints else None
+    coarsened = None
+    if footprints:
+        coarse = tuple(math.ceil(side / FOOTPRINT_STRIDE) for side in frame_shape)
+        coarsened = (F.adaptive_avg_pool2d(exclusive.float(), coarse) > 0.5).cpu().numpy()
     exclusive, embeddings = exclusive.cpu().numpy(), layer["track"][0, t, keep].float().cpu().numpy()
     frame = t if frame is None else frame
     return [Token(frame=frame, score=float(scores[q]), embedding=embeddings[k], payload=exclusive[k],
