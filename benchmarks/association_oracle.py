@@ -24,7 +24,7 @@ from stow.eval.vis_ap import ap_figures, match_tracks
 from stow.methods import load_tracker
 from stow.track.associator import Associator, Token, Trajectory
 from stow.track.run import read_video, results_entries
-from stow.track.tracker import associated_tracks, frame_tokens
+from stow.track.tracker import associate, associated_tracks, frame_tokens
 from stow.track.tracks import Track
 
 MIN_IOU = 0.5
@@ -56,12 +56,6 @@ def oracle_tracks(tokens_per_frame: list[list[Token]], truth: dict[int, list]) -
     return associated_tracks(associator, len(tokens_per_frame))
 
 
-def own_tracks(tokens_per_frame: list[list[Token]], associator: Associator) -> list[Track]:
-    for tokens in tokens_per_frame:
-        associator.step(tokens)
-    return associated_tracks(associator, len(tokens_per_frame))
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", type=Path, required=True)
@@ -76,7 +70,7 @@ def main() -> None:
         tokens = [frame_tokens(final, t, images[k].shape[:2], settings.delta_score, k, settings.mask_threshold,
                                footprints=settings.overlap_weight > 0)
                   for k, (final, t) in enumerate(tracker.decoded_frames(images, depths))]
-        own += results_entries(own_tracks(tokens, Associator.of(settings)), video["id"])
+        own += results_entries(associate(tokens, settings), video["id"])
         oracle += results_entries(oracle_tracks(tokens, truth_masks(gt, video["id"])), video["id"])
     print(f"# {args.weights} on {args.data}: {len(gt['videos'])} videos; {settings}")
     print("association            video AP50  video AP")

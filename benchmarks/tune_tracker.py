@@ -26,27 +26,17 @@ from pathlib import Path
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from stow.config import SIMILARITIES, TrackerConfig
+from stow.config import SIMILARITIES
 from stow.data import ytvis
 from stow.eval.inputs import load_inputs
 from stow.eval.vis_ap import ap_figures, match_tracks
 from stow.fileio import atomic_write
-from stow.track.associator import Associator
 from stow.methods import load_tracker
 from stow.track.run import read_video, results_entries
-from stow.track.tracker import associated_tracks, frame_tokens
-from stow.track.tracks import Track
+from stow.track.tracker import associate, frame_tokens
 from stow.weights import read_metadata, tracker_settings
 
-
 SWEPT = ("delta_score", "delta_match", "similarity", "overlap_weight")  # the settings a grid point holds
-
-
-def associate(tokens_per_frame: list[list], settings: TrackerConfig) -> list[Track]:
-    associator = Associator.of(settings)
-    for tokens in tokens_per_frame:
-        associator.step(tokens)
-    return associated_tracks(associator, len(tokens_per_frame))
 
 
 def sweep(weights: Path, data: Path, scores: list[float], matches: list[float], similarities: list[str],

@@ -148,11 +148,9 @@ class STOWTracker:
         if not images:
             raise ValueError("track() needs at least one frame")
         settings = self.settings
-        associator = Associator.of(settings)
-        for t, (final, index) in enumerate(self.decoded_frames(images, depths)):
-            associator.step(frame_tokens(final, index, images[t].shape[:2], settings.delta_score, t,
-                                         settings.mask_threshold, footprints=settings.overlap_weight > 0))
-        return associated_tracks(associator, len(images))
+        return associate([frame_tokens(final, index, images[t].shape[:2], settings.delta_score, t,
+                                       settings.mask_threshold, footprints=settings.overlap_weight > 0)
+                          for t, (final, index) in enumerate(self.decoded_frames(images, depths))], settings)
 
     @torch.no_grad()
     def decoded_frames(self, images: list[np.ndarray], depths: list[np.ndarray] | None = None):
@@ -162,6 +160,14 @@ class STOWTracker:
                                     None if depths is None else depths[start:stop])
             final = self.model.decode(encode(self.model, frames), final_only=True)["layers"][-1]
             yield from ((final, t - start) for t in range(first_new, stop))
+
+
+def associate(tokens_per_frame: list[list[Token]], settings: TrackerConfig) -> list[Track]:
+    """The tracks of one sequence's tokens, associated frame by frame under `settings`."""
+    associator = Associator.of(settings)
+    for tokens in tokens_per_frame:
+        associator.step(tokens)
+    return associated_tracks(associator, len(tokens_per_frame))
 
 
 def associated_tracks(associator: Associator, length: int) -> list[Track]:
