@@ -68,7 +68,8 @@ def main() -> None:
     for video in tqdm(gt["videos"], desc="tracking", unit="video"):
         images, depths = read_video(args.data, video, tracker.model.cfg.in_channels)
         tokens = [frame_tokens(final, t, images[k].shape[:2], settings.delta_score, k, settings.mask_threshold,
-                               footprints=settings.overlap_weight > 0)
+                               footprints=settings.overlap_weight > 0,
+                               image=images[k] if settings.colour_weight > 0 else None)
                   for k, (final, t) in enumerate(tracker.decoded_frames(images, depths))]
         own += results_entries(associate(tokens, settings), video["id"])
         oracle += results_entries(oracle_tracks(tokens, truth_masks(gt, video["id"])), video["id"])

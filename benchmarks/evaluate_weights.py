@@ -43,7 +43,7 @@ def track_all(weights: Path, gt: dict, data: Path, similarity: str | None, sheet
         if k == 0 and sheet:
             save_png(sheet, tracks_sheet(images, tracks))
     print(f"# {weights} on {data}: {len(gt['videos'])} videos, similarity={tracker.settings.similarity}, "
-          f"overlap_weight={tracker.settings.overlap_weight}")
+          f"overlap_weight={tracker.settings.overlap_weight}, colour_weight={tracker.settings.colour_weight}")
     print(f"# tracking: median {statistics.median(seconds):.2f} s per {gt['videos'][0]['length']}-frame sequence")
     return results
 

@@ -3,9 +3,9 @@
 The paper's delta_score 0.6 and delta_match 0.2 were chosen for its network; a smaller network,
 trained for fewer steps, is less sure of its objects, and its best thresholds differ. This script
 decodes every validation video once, then associates the tokens under each (delta_score,
-delta_match, similarity rule, overlap weight) of a grid and scores the tracks with the video AP
-of `stow eval`. The rule and the weight default to the file's own, so only the thresholds are
-swept unless `--similarities` or `--overlaps` name more. The validation set must not be the test
+delta_match, similarity rule, overlap weight, colour weight) of a grid and scores the tracks with
+the video AP of `stow eval`. The rule and the weights default to the file's own, so only the
+thresholds are swept unless `--similarities`, `--overlaps` or `--colours` name more. The validation set must not be the test
 set the figures are reported on: use another seed, e.g.
 
     stow generate --scene tabletop --split test --sequences 50 --seed 200 --out VAL
@@ -36,27 +36,28 @@ from stow.track.run import read_video, results_entries
 from stow.track.tracker import associate, frame_tokens
 from stow.weights import read_metadata, tracker_settings
 
-SWEPT = ("delta_score", "delta_match", "similarity", "overlap_weight")  # the settings a grid point holds
+SWEPT = ("delta_score", "delta_match", "similarity", "overlap_weight", "colour_weight")  # what a grid point holds
 
 
 def sweep(weights: Path, data: Path, scores: list[float], matches: list[float], similarities: list[str],
-          overlaps: list[float]) -> dict[tuple, dict]:
-    """Video AP figures for every (delta_score, delta_match, similarity, overlap_weight) on the dataset."""
+          overlaps: list[float], colours: list[float]) -> dict[tuple, dict]:
+    """Video AP figures for every grid point (the SWEPT settings) on the dataset."""
     tracker = load_tracker(weights)  # with the file's own window
     gt = ytvis.load(data / "annotations.json")
     videos = []
     for video in tqdm(gt["videos"], desc="decoding", unit="video"):
         images, depths = read_video(data, video, tracker.model.cfg.in_channels)
-        videos.append((video["id"], [im.shape[:2] for im in images], list(tracker.decoded_frames(images, depths))))
+        videos.append((video["id"], images if any(colours) else [None] * len(images),
+                       [im.shape[:2] for im in images], list(tracker.decoded_frames(images, depths))))
     figures = {}
     for delta_score in tqdm(scores, desc="delta_score"):
         tokens = {vid: [frame_tokens(final, t, shape, delta_score, k, tracker.settings.mask_threshold,
-                                     footprints=any(overlaps))
-                        for k, ((final, t), shape)
-                        in enumerate(zip(frames, shapes))] for vid, shapes, frames in videos}
-        for point in itertools.product([delta_score], matches, similarities, overlaps):
+                                     footprints=any(overlaps), image=image)
+                        for k, ((final, t), shape, image)
+                        in enumerate(zip(frames, shapes, images))] for vid, images, shapes, frames in videos}
+        for point in itertools.product([delta_score], matches, similarities, overlaps, colours):
             settings = replace(tracker.settings, **dict(zip(SWEPT, point)))
-            results = [entry for vid, _, _ in videos
+            results = [entry for vid, *_ in videos
                        for entry in results_entries(associate(tokens[vid], settings), vid)]
             figures[point] = ap_figures(match_tracks(load_inputs(gt, results)))
     return figures
@@ -80,15 +81,16 @@ def main() -> None:
     parser.add_argument("--matches", type=float, nargs="+", default=[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7])
     parser.add_argument("--similarities", nargs="+", choices=SIMILARITIES, help="default: the file's rule")
     parser.add_argument("--overlaps", type=float, nargs="+", help="overlap weights (default: the file's)")
+    parser.add_argument("--colours", type=float, nargs="+", help="colour weights (default: the file's)")
     parser.add_argument("--write", type=Path, help="write the weights with the best settings here (may be --weights)")
     args = parser.parse_args()
     own = tracker_settings(args.weights)
     figures = sweep(args.weights, args.data, args.scores, args.matches, args.similarities or [own.similarity],
-                    args.overlaps or [own.overlap_weight])
-    print("delta_score delta_match similarity overlap_weight  video AP50  video AP")
-    for (delta_score, delta_match, similarity, overlap), f in sorted(figures.items()):
-        print(f"{delta_score:11.2f} {delta_match:11.2f} {similarity:>10} {overlap:14.2f} {100 * f['AP50']:11.1f} "
-              f"{100 * f['AP']:9.1f}")
+                    args.overlaps or [own.overlap_weight], args.colours or [own.colour_weight])
+    print("delta_score delta_match similarity overlap_weight colour_weight  video AP50  video AP")
+    for (delta_score, delta_match, similarity, overlap, colour), f in sorted(figures.items()):
+        print(f"{delta_score:11.2f} {delta_match:11.2f} {similarity:>10} {overlap:14.2f} {colour:13.2f} "
+              f"{100 * f['AP50']:11.1f} {100 * f['AP']:9.1f}")
     best = max(figures, key=lambda key: (figures[key]["AP50"], figures[key]["AP"]))
     print("best: " + ", ".join(f"{name} {value}" for name, value in zip(SWEPT, best))
           + f" (video AP50 {100 * figures[best]['AP50']:.1f}, AP {100 * figures[best]['AP']:.1f})")

@@ -1,6 +1,6 @@
 """The associator on hand-made tokens: identities survive reordering, new objects open trajectories,
 the false-alarm threshold decides between the two, "max", "latest" and "mean" differ as documented,
-and the overlap term keeps the ids of objects that stay put."""
+the overlap term keeps the ids of objects that stay put and the colour term those that look alike to the embedding."""
 
 from __future__ import annotations
 
@@ -99,10 +99,31 @@ def test_overlap_needs_footprints_from_the_first_frame():
     assert Associator(overlap_weight=0.5).step([Token(frame=0, score=0.1, embedding=A)]) == [-1]  # dropped tokens: fine
 
 
+def test_colour_tells_apart_objects_the_embedding_confuses():
+    """Two objects whose embeddings drift towards each other's but whose colours stay: the embedding
+    alone swaps their ids, with the colour term each keeps its own (one member each, so every rule
+    reads the same colour)."""
+    red, blue = unit(1, 0, 0), unit(0, 0, 1)
+    drifted = unit(0.8, 0.6, 0), unit(0.6, 0.8, 0)
+    for rule in ("max", "latest", "mean"):
+        for weight, expected in ((0.0, [2, 1]), (0.5, [1, 2])):
+            assoc = Associator(similarity=rule, colour_weight=weight)
+            assoc.step([Token(0, 0.9, A, colour=red), Token(0, 0.9, B, colour=blue)])
+            second = [Token(1, 0.9, drifted[1], colour=red), Token(1, 0.9, drifted[0], colour=blue)]
+            assert assoc.step(second) == expected
+
+
+def test_colour_needs_every_token_s_histogram():
+    with pytest.raises(ValueError, match="colour"):
+        Associator(colour_weight=0.5).step(frame(0, A))
+
+
 def test_bad_rule_and_thresholds_are_refused():
     with pytest.raises(ValueError, match="similarity"):
         Associator(similarity="median")
     with pytest.raises(ValueError, match="overlap_weight"):
         Associator(overlap_weight=-0.1)
+    with pytest.raises(ValueError, match="colour_weight"):
+        Associator(colour_weight=-0.1)
     with pytest.raises(ValueError, match="delta_match must be a finite number"):
         Associator(delta_match=float("nan"))

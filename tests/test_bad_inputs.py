@@ -304,6 +304,8 @@ CASES = {
     "track device nonsense": (lambda w, d: _track(w, d, "--device", "gpu"), "--device gpu is not a device"),
     "track threshold nan": (lambda w, d: _track(w, d, "--delta-score", "nan"),
                             "tracker.delta_score must be a finite number"),
+    "track colour weight negative": (lambda w, d: _track(w, d, "--colour-weight", "-1"),
+                                     "tracker.colour_weight must be a finite number, at least 0"),
     "track old score threshold": (lambda w, d: _track(w, d, "--score-threshold", "0.5"),
                                   "--score-threshold is now --delta-score (stow eval keeps its own --score-threshold)"),
     "track old match threshold": (lambda w, d: _track(w, d, "--match-threshold", "0.3"),

@@ -4,6 +4,7 @@ training forward, whole-sequence attention, each token's mask made exclusive and
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -12,6 +13,7 @@ from stow.data.images import read_rgb
 from stow.model.msdeform_attn import ms_deform_attn_gather, ms_deform_attn_sample
 from stow.pretrained import shipped_weights
 from stow.track.associator import Associator, Token
+from stow.track.colour import colour_histograms
 from stow.methods import load_tracker
 from stow.track.tracker import prepare
 
@@ -29,9 +31,11 @@ def test_gather_sampler_matches_grid_sample_inside_and_outside_the_maps():
     assert torch.allclose(ms_deform_attn_gather(value, shapes, starts, locations, weights), expected, atol=1e-5)
 
 
-def plain_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score: float) -> list[Token]:
+def plain_tokens(layer: dict, t: int, image: np.ndarray, delta_score: float) -> list[Token]:
     """Mask2Former's instance inference token by token: each pixel to the kept token with the highest
-    score x mask probability above 0.5; a token keeping less than half of its mask is dropped."""
+    score x mask probability above 0.5; a token keeping less than half of its mask is dropped. Each
+    token's colour histogram is counted from its own mask alone."""
+    frame_shape = image.shape[:2]
     scores = layer["logits"][0, t].softmax(-1)[:, 0]
     keep = torch.nonzero(scores > delta_score).flatten()
     if keep.numel() == 0:
@@ -46,8 +50,9 @@ def plain_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score:
         exclusive = own & (winner == k)
         if own.sum() > 0 and exclusive.sum() >= 0.5 * own.sum():
             footprint = exclusive.float().reshape(h // 4, 4, w // 4, 4).mean((1, 3)) > 0.5  # 4x4 squares
+            colour = colour_histograms(image, torch.where(exclusive, 0, -1), 1)[0]
             tokens.append(Token(t, float(scores[q]), layer["track"][0, t, q].numpy(), exclusive.numpy(),
-                                footprint.numpy()))
+                                footprint.numpy(), colour))
     return tokens
 
 
@@ -60,7 +65,7 @@ def test_shipped_weights_track_as_the_plain_computation_does(tabletop_dir):
     final = {k: v.detach() for k, v in final.items()}
     associator = Associator.of(tracker.settings)
     for t, image in enumerate(images):
-        associator.step(plain_tokens(final, t, image.shape[:2], tracker.settings.delta_score))
+        associator.step(plain_tokens(final, t, image, tracker.settings.delta_score))
     expected = {(trajectory.id, m.frame): m.payload for trajectory in associator.trajectories for m in trajectory.members}
     got = {(track.id, t): mask for track in tracker.track(images) for t, mask in enumerate(track.masks)
            if mask is not None}

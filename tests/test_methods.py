@@ -79,12 +79,14 @@ def test_stow_track_help_lists_every_method(monkeypatch, capsys):
 def test_tracker_settings_come_from_the_file_then_the_method_then_the_caller(tmp_path):
     method = METHODS["stow"]
     cfg = load_config(None, TINY_NETWORK).model
-    saved = {"window": 3, "delta_score": 0.3, "delta_match": 0.4, "similarity": "max"}
+    saved = {"window": 3, "delta_score": 0.3, "delta_match": 1.4, "similarity": "max", "colour_weight": 1.0}
     weights = save_weights(tmp_path / "w.safetensors", build_network(cfg), cfg,
                            info={"input_size": "64x48", "tracker": json.dumps(saved)})
     assert load_tracker(weights).settings.similarity == "max" and method.settings == {}
     latest = load_tracker(weights, "cpu", method="stow-latest-member").settings  # (weights, device) as before the registry
     assert (latest.similarity, latest.window, latest.delta_score) == ("latest", 3, 0.3)
+    # the public code's associator: no colour term, and so the paper's delta_match, not one tuned for the colour term
+    assert (latest.colour_weight, latest.overlap_weight, latest.delta_match) == (0.0, 0.0, 0.2)
     assert load_tracker(weights, method="stow-latest-member", similarity="max").settings.similarity == "max"
     video = method_weights(tmp_path / "vita.safetensors", METHODS["vita"])
     assert type(load_tracker(video)) is METHODS["vita"].tracker  # without --method: the method of the weights' network

@@ -30,19 +30,21 @@ TINY_VIDEO = TINY_NETWORK + list(METHODS["vita"].overrides) + ["model.object_enc
 
 def test_thresholds_and_similarity_travel_in_the_weights(tmp_path):
     model = tiny_network()
-    settings = {"window": 4, "delta_score": 0.35, "delta_match": 0.45, "similarity": "mean", "overlap_weight": 0.3}
+    settings = {"window": 4, "delta_score": 0.35, "delta_match": 0.45, "similarity": "mean", "overlap_weight": 0.3,
+                "colour_weight": 0.8}
     path = save_weights(tmp_path / "w.safetensors", model, model.cfg,
                         info={"input_size": "64x48", "tracker": json.dumps(settings)})
     tracker = load_tracker(path)
     assert (tracker.settings.window, tracker.settings.delta_score, tracker.settings.delta_match,
-            tracker.settings.similarity, tracker.settings.overlap_weight) == (4, 0.35, 0.45, "mean", 0.3)
+            tracker.settings.similarity, tracker.settings.overlap_weight, tracker.settings.colour_weight) == (
+        4, 0.35, 0.45, "mean", 0.3, 0.8)
     assert load_tracker(path, delta_score=0.7).settings.delta_score == 0.7  # an explicit option wins
     assert load_tracker(path, delta_score=0.7).settings.delta_match == 0.45  # and leaves the others as saved
     old = load_tracker(tiny_weights(tmp_path / "old.safetensors"))  # a file from before the settings: the paper's
     assert (old.settings.delta_score, old.settings.delta_match, old.settings.similarity,
-            old.settings.overlap_weight) == (0.6, 0.2, "max", 0.0)
+            old.settings.overlap_weight, old.settings.colour_weight) == (0.6, 0.2, "max", 0.0, 0.0)
     for text, error in (('{"delta_score": NaN}', "finite number"), ('{"similarity": "median"}', "'max' \\(the paper\\)"),
-                        ('{"overlap_weight": -1}', "at least 0")):
+                        ('{"overlap_weight": -1}', "at least 0"), ('{"colour_weight": -0.5}', "colour_weight")):
         save_weights(tmp_path / "bad.safetensors", model, model.cfg, info={"tracker": text})
         with pytest.raises(ValueError, match=error):
             load_tracker(tmp_path / "bad.safetensors")
@@ -52,15 +54,15 @@ def test_tune_tracker_scores_every_setting_and_writes_the_chosen_one(tmp_path, t
     script = benchmark_script("tune_tracker")
     weights = tiny_weights(tmp_path / "w.safetensors")
     figures = script.sweep(weights, tabletop_dir, scores=[0.0, 0.5], matches=[0.2, 0.9], similarities=["max", "mean"],
-                           overlaps=[0.0, 0.5])
-    assert set(figures) == {(s, m, rule, w) for s in (0.0, 0.5) for m in (0.2, 0.9) for rule in ("max", "mean")
-                            for w in (0.0, 0.5)}
+                           overlaps=[0.0, 0.5], colours=[0.0, 1.0])
+    assert set(figures) == {(s, m, rule, w, c) for s in (0.0, 0.5) for m in (0.2, 0.9) for rule in ("max", "mean")
+                            for w in (0.0, 0.5) for c in (0.0, 1.0)}
     assert all(0 <= f["AP50"] <= 1 for f in figures.values())
     out = tmp_path / "tuned.safetensors"
-    script.write_settings(weights, out, (0.5, 0.9, "mean", 0.5), chosen_on="val-set")
+    script.write_settings(weights, out, (0.5, 0.9, "mean", 0.5, 1.0), chosen_on="val-set")
     tracker = load_tracker(out)
     assert (tracker.settings.delta_score, tracker.settings.delta_match, tracker.settings.similarity,
-            tracker.settings.overlap_weight) == (0.5, 0.9, "mean", 0.5)
+            tracker.settings.overlap_weight, tracker.settings.colour_weight) == (0.5, 0.9, "mean", 0.5, 1.0)
     before, after = load_file(str(weights)), load_file(str(out))
     assert before.keys() == after.keys() and all(torch.equal(before[k], after[k]) for k in before)
 
@@ -68,6 +70,7 @@ def test_tune_tracker_scores_every_setting_and_writes_the_chosen_one(tmp_path, t
 @pytest.mark.parametrize("bad, error", [({"mask_threshold": 1.5}, "tracker.mask_threshold must be a probability"),
                                         ({"similarity": "median"}, "tracker.similarity must be 'max'"),
                                         ({"overlap_weight": float("nan")}, "tracker.overlap_weight must be a finite"),
+                                        ({"colour_weight": float("inf")}, "tracker.colour_weight must be a finite"),
                                         ({"delta_score": float("nan")}, "tracker.delta_score must be a finite number"),
                                         ({"window": 2.5}, "tracker.window must be a whole number")])
 def test_trackers_built_in_code_check_their_settings_as_a_file_s_are(bad, error):

@@ -6,14 +6,18 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
+import torch
 from conftest import TINY_NETWORK, tiny_network, tiny_weights
 
 from stow.config import TrackerConfig, load_config
 from stow.data import ytvis
 from stow.data.images import read_rgb
 from stow.methods import load_tracker, train
-from stow.track.tracker import STOWTracker, TrackingSession, clips
+from stow.pretrained import shipped_weights
+from stow.track.colour import colour_histograms
+from stow.track.tracker import STOWTracker, TrackingSession, clips, frame_tokens
 from stow.weights import save_weights, tracker_settings
 
 
@@ -60,10 +64,26 @@ def test_tracker_frames_see_only_their_clip(images):
     assert not all(same_masks(frame_masks(windowed, t), frame_masks(whole, t)) for t in range(3))
 
 
+def test_the_colour_term_reads_each_frame_s_image_and_leaves_its_masks(images):
+    model = tiny_network()
+    plain = STOWTracker(model, (64, 48), TrackerConfig(delta_score=0.0)).track(images)
+    coloured = STOWTracker(model, (64, 48), TrackerConfig(delta_score=0.0, colour_weight=1.0)).track(images)
+    assert all(same_masks(frame_masks(plain, t), frame_masks(coloured, t)) for t in range(len(images)))
+    shipped = load_tracker(shipped_weights("tabletop"))  # a trained network: many tokens a frame
+    tokens = [frame_tokens(final, index, images[t].shape[:2], shipped.settings.delta_score, image=images[t])
+              for t, (final, index) in enumerate(shipped.decoded_frames(images))]
+    assert max(len(frame) for frame in tokens) >= 3
+    for t, frame in enumerate(tokens):  # each token's colour, from the frame's one label map, is its own mask's alone
+        for token in frame:
+            alone = colour_histograms(images[t], torch.where(torch.from_numpy(token.payload), 0, -1), 1)[0]
+            assert np.allclose(token.colour, alone, atol=1e-6)
+
+
 def test_session_attends_to_the_most_recent_frames_and_keeps_no_masks(images):
     """Step t of a session with window 3 segments frame t as the tracker does on frames t-2..t alone."""
     model = tiny_network()
-    session = TrackingSession(model, (64, 48), TrackerConfig(delta_score=0.0, window=3, overlap_weight=0.5))
+    session = TrackingSession(model, (64, 48), TrackerConfig(delta_score=0.0, window=3, overlap_weight=0.5,
+                                                            colour_weight=0.5))
     for t, image in enumerate(images):
         seen = [obj.mask for obj in session.step(image)]
         recent = STOWTracker(model, (64, 48), TrackerConfig(delta_score=0.0, window=3))
@@ -74,6 +94,7 @@ def test_session_attends_to_the_most_recent_frames_and_keeps_no_masks(images):
     assert members and all(m.payload is None and m.footprint is None for m in members)  # a long session's bank
     coarse = tuple(math.ceil(side / 4) for side in images[0].shape[:2])
     assert all(t.footprint.shape == coarse for t in session.associator.trajectories)  # and one footprint each
+    assert all(m.colour.shape == (64,) for m in members)  # colours stay: the colour term compares them all
 
 
 def test_the_window_travels_in_the_weights(tmp_path, tabletop_dir):

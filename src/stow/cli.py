@@ -222,7 +222,7 @@ def cmd_track(args) -> int:
     if shipped:
         args.weights = _shipped_weights_for_track(args)
     given = {"window": args.window, "delta_score": args.delta_score, "delta_match": args.delta_match,
-             "similarity": args.similarity, "overlap_weight": args.overlap_weight,
+             "similarity": args.similarity, "overlap_weight": args.overlap_weight, "colour_weight": args.colour_weight,
              "mask_threshold": args.mask_threshold}
     tracker = load_tracker(args.weights, args.device, method=args.method, **{k: v for k, v in given.items() if v is not None})
     if shipped:
@@ -363,8 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--delta-score", type=float, help="keep object tokens whose existence score exceeds it "
                                                          "(default: the weights' tracker settings, 0.6 if none)")
     track.add_argument("--delta-match", type=float, help="false-alarm similarity: tokens matching no trajectory "
-                                                         "better start one (default: the weights' tracker settings, "
-                                                         "0.2 if none)")
+                                                         "better start one; compared with the summed similarity, so "
+                                                         "change it with --colour-weight and --overlap-weight "
+                                                         "(default: the weights' tracker settings, 0.2 if none)")
     track.add_argument("--mask-threshold", type=float, help="a pixel is in an object's mask where its mask probability "
                                                             "exceeds it (default: the weights' tracker settings, 0.5 "
                                                             "if none)")
@@ -375,6 +376,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="W x the IoU of a token's footprint with its trajectory's latest is added to their "
                             "similarity, so objects that stay put keep their ids; 0 for a camera that moves between "
                             "frames (default: the weights' tracker settings, 0 if none)")
+    track.add_argument("--colour-weight", type=float,
+                       help="W x the similarity of a token's colour histogram with its trajectory's is added to "
+                            "their similarity; set --delta-match with it (the shipped files' exceed 1, tuned for "
+                            "their colour weight) (default: the weights' tracker settings, 0 if none)")
     track.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (auto: cuda when present)")
     track.add_argument("--window", type=int, help="frames multi-frame attention spans: the sequence is decoded in "
                                                   "clips of this many (default: the weights' tracker settings)")

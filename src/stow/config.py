@@ -109,12 +109,17 @@ class TrackerConfig:
 
     window: int = 8  # multi-frame attention spans at most this many frames (docs/benchmarks.md: its video AP)
     delta_score: float = 0.6  # keep object tokens whose existence score exceeds it (the paper's value)
-    delta_match: float = 0.2  # the similarity of a new trajectory: tokens matching no trajectory better start one
+    # the similarity of a new trajectory: tokens matching no trajectory better start one. It is compared with the summed
+    # similarity (embedding, plus the colour and overlap terms where on), so it changes with their weights
+    delta_match: float = 0.2
     # a trajectory's similarity to a token: max over its members (paper), its latest one (public code) or its mean
     similarity: str = "max"
     # added to the similarity, times the IoU of the token's footprint with its trajectory's latest one: objects that
     # stay put keep their ids (0, the paper: appearance alone; it assumes a camera that does not move)
     overlap_weight: float = 0.0
+    # added to the similarity, times that of the token's colour histogram (CIELAB chroma) with its trajectory's,
+    # under the similarity rule: appearance the embedding may lack (0, the paper: the embedding alone)
+    colour_weight: float = 0.0
     mask_threshold: float = 0.5  # a pixel is in an object's mask where its mask probability exceeds it
 
 
@@ -232,9 +237,10 @@ def check_tracker(tracker: TrackerConfig, where: str = "tracker settings") -> No
     for name in ("delta_score", "delta_match"):  # NaN compares false with everything: it would keep or drop every token
         if not math.isfinite(getattr(tracker, name)):
             raise ValueError(f"{where}: tracker.{name} must be a finite number, not {getattr(tracker, name)}")
-    if not 0.0 <= tracker.overlap_weight < math.inf:  # NaN fails too
-        raise ValueError(f"{where}: tracker.overlap_weight must be a finite number, at least 0, "
-                         f"not {tracker.overlap_weight}")
+    for name in ("overlap_weight", "colour_weight"):
+        if not 0.0 <= getattr(tracker, name) < math.inf:  # NaN fails too
+            raise ValueError(f"{where}: tracker.{name} must be a finite number, at least 0, "
+                             f"not {getattr(tracker, name)}")
     if not 0.0 <= tracker.mask_threshold < 1.0:  # NaN fails too
         raise ValueError(f"{where}: tracker.mask_threshold must be a probability from 0 up to 1, "
                          f"not {tracker.mask_threshold}")

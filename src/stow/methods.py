@@ -86,7 +86,10 @@ METHODS = {m.name: m for m in (
            training=("model.multi_frame=false",), run="stow-single-frame", requires={"multi_frame": False},
            paper={"shelf_real": (51.8, 78.7), "tabletop_real": (44.4, 68.5)}),
     Method("stow-latest-member", "STOW, latest-member similarity (public code's rule)", STOWTracker,
-           settings={"similarity": "latest", "overlap_weight": 0.0}),  # the public code's rule, whatever the file's
+           # the public code's associator, whatever the file's: with the extra terms off, the paper's delta_match too,
+           # as a file's own is tuned for the summed similarity of its terms and may exceed any cosine
+           settings={"similarity": "latest", "overlap_weight": 0.0, "colour_weight": 0.0,
+                     "delta_match": TrackerConfig.delta_match}),
     Method("minvis", "MinVIS", MinVIS, training=FRAME_LOSSES_ONLY, run="per-frame", requires={"multi_frame": False},
            paper={"shelf_real": (6.3, 21.2), "tabletop_real": (0.7, 0.0), "tabletop_syn": (0.3, 2.6),
                   "tabletop_syn_image": (82.4, 91.8)}),

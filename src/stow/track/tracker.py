@@ -22,6 +22,7 @@ from stow.config import TrackerConfig, check_tracker
 from stow.data.images import network_depth, network_rgb
 from stow.model.stow import STOW, FrameFeatures
 from stow.track.associator import Associator, Token
+from stow.track.colour import colour_histograms
 from stow.track.readout import mask_probabilities, object_scores
 from stow.track.tracks import Track
 
@@ -77,7 +78,7 @@ def check_stow_network(model) -> None:
 
 def frame_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score: float,
                  frame: int | None = None, mask_threshold: float = TrackerConfig.mask_threshold,
-                 footprints: bool = False) -> list[Token]:
+                 footprints: bool = False, image: np.ndarray | None = None) -> list[Token]:
     """Tokens of frame t of a decoded clip above delta_score, each carrying its mask at the frame's
     own shape (H, W); `frame` is their frame number in the whole sequence (default t).
 
@@ -86,7 +87,8 @@ def frame_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score:
     less than half of its own mask was a duplicate and is dropped. Only the kept tokens' masks are
     resized, and all of them are made exclusive and counted at once. With `footprints`, each token
     also carries one for the associator's overlap term: its exclusive mask averaged over
-    FOOTPRINT_STRIDE-pixel squares, cut at a half.
+    FOOTPRINT_STRIDE-pixel squares, cut at a half. With the frame's RGB `image` (uint8, at the
+    frame's shape), each also carries the colour histogram of its exclusive mask, for the colour term.
     """
     scores = object_scores(layer["logits"][0, t])
     keep = torch.nonzero(scores > delta_score).flatten()
@@ -101,10 +103,15 @@ def frame_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score:
     if footprints:
         coarse = tuple(math.ceil(side / FOOTPRINT_STRIDE) for side in frame_shape)
         coarsened = (F.adaptive_avg_pool2d(exclusive.float(), coarse) > 0.5).cpu().numpy()
+    colours = None
+    if image is not None:  # each pixel's token, -1 where none: the exclusive masks as one map
+        owners = torch.where(own.gather(0, winner[None])[0], winner, -1)
+        colours = colour_histograms(image, owners, len(keep))
     exclusive, embeddings = exclusive.cpu().numpy(), layer["track"][0, t, keep].float().cpu().numpy()
     frame = t if frame is None else frame
     return [Token(frame=frame, score=float(scores[q]), embedding=embeddings[k], payload=exclusive[k],
-                  footprint=None if coarsened is None else coarsened[k])
+                  footprint=None if coarsened is None else coarsened[k],
+                  colour=None if colours is None else colours[k])
             for k, q in enumerate(keep.tolist()) if own_area[k] and exclusive_area[k] >= 0.5 * own_area[k]]
 
 
@@ -149,7 +156,8 @@ class STOWTracker:
             raise ValueError("track() needs at least one frame")
         settings = self.settings
         return associate([frame_tokens(final, index, images[t].shape[:2], settings.delta_score, t,
-                                       settings.mask_threshold, footprints=settings.overlap_weight > 0)
+                                       settings.mask_threshold, footprints=settings.overlap_weight > 0,
+                                       image=images[t] if settings.colour_weight > 0 else None)
                           for t, (final, index) in enumerate(self.decoded_frames(images, depths))], settings)
 
     @torch.no_grad()
@@ -186,9 +194,9 @@ class TrackingSession:
 
     Each frame's backbone and pixel-decoder features are computed once and kept for the `window`
     most recent frames; the transformer decoder reruns over those, so the newest frame's queries
-    attend to theirs. The trajectory bank keeps every past token's embedding and score as it was
-    when its frame was the newest (its mask goes to the caller only), for ids over the whole session,
-    and each trajectory's latest footprint.
+    attend to theirs. The trajectory bank keeps every past token's embedding, colour histogram (where
+    the colour term is on) and score as it was when its frame was the newest (its mask goes to the
+    caller only), for ids over the whole session, and each trajectory's latest footprint.
     """
 
     def __init__(self, model, input_size: tuple[int, int], settings: TrackerConfig | None = None):
@@ -213,7 +221,8 @@ class TrackingSession:
         final = self.model.decode(list(self.features), final_only=True)["layers"][-1]
         tokens = frame_tokens(final, len(self.features) - 1, image.shape[:2], self.settings.delta_score,
                               self.frames_seen, self.settings.mask_threshold,
-                              footprints=self.settings.overlap_weight > 0)
+                              footprints=self.settings.overlap_weight > 0,
+                              image=image if self.settings.colour_weight > 0 else None)
         self.frames_seen += 1
         ids = self.associator.step(tokens)
         seen = [SeenObject(id=i, score=tok.score, mask=tok.payload) for i, tok in zip(ids, tokens)]
