@@ -47,6 +47,7 @@ def sweep(weights: Path, data: Path, scores: list[float], matches: list[float], 
     videos = []
     for video in tqdm(gt["videos"], desc="decoding", unit="video"):
         images, depths = read_video(data, video, tracker.model.cfg.in_channels)
+        # the colour term reads the frames again for each delta_score: kept only then (200 x 15 at 320x240: 0.7 GB)
         videos.append((video["id"], images if any(colours) else [None] * len(images),
                        [im.shape[:2] for im in images], list(tracker.decoded_frames(images, depths))))
     figures = {}
