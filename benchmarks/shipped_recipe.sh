@@ -21,7 +21,9 @@
 # Environment: STOW_DATA (default ~/stow-data), STOW_RUNS (default ~/stow-runs), STOW_WORKERS
 # (generation processes, default 2), STOW_ITERATIONS (default 20000 tabletop, 12000 shelf),
 # STOW_THREADS (torch threads for training and the final scoring, default 1: one core works, the
-# other stays free for generation or a second run, and no thread waits on a busy core).
+# other stays free for generation or a second run, and no thread waits on a busy core), STOW_OVERRIDES
+# (more `stow train` overrides, space-separated, e.g. "loss.frame_attention_weight=1"; give such a
+# run its own STOW_RUNS, since the run folder's name does not say them).
 set -euo pipefail
 scene=${1:?usage: shipped_recipe.sh tabletop|shelf rgb|rgbd}
 modality=${2:?usage: shipped_recipe.sh tabletop|shelf rgb|rgbd}
@@ -58,7 +60,7 @@ print(m.get('trained_iterations', m.get('iteration', 0)))" "$STOW_CONTINUE")
          train.warmup_iters=100)
 fi
 OMP_NUM_THREADS=$threads stow train --config "$here/configs/cpu-$scene.yaml" --resume \
-  train.data="$train_data" train.val_data="$test_data" train.out="$run" model.in_channels=$channels "${start[@]}"
+  train.data="$train_data" train.val_data="$test_data" train.out="$run" model.in_channels=$channels "${start[@]}" ${STOW_OVERRIDES:-}
 
 OMP_NUM_THREADS=$threads python "$here/benchmarks/evaluate_weights.py" --weights "$run/weights.safetensors" --data "$test_data" \
   --sheet "$run/tracked.png" | tee "$run/scores.txt"

@@ -26,7 +26,7 @@ from pathlib import Path
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from stow.config import SIMILARITIES
+from stow.config import SIMILARITIES, reachable_similarity
 from stow.data import ytvis
 from stow.eval.inputs import load_inputs
 from stow.eval.vis_ap import ap_figures, match_tracks
@@ -41,7 +41,9 @@ SWEPT = ("delta_score", "delta_match", "similarity", "overlap_weight", "colour_w
 
 def sweep(weights: Path, data: Path, scores: list[float], matches: list[float], similarities: list[str],
           overlaps: list[float], colours: list[float]) -> dict[tuple, dict]:
-    """Video AP figures for every grid point (the SWEPT settings) on the dataset."""
+    """Video AP figures for every grid point (the SWEPT settings) on the dataset, but those whose
+    delta_match no token can reach (at least 1 + overlap weight + colour weight): with them every
+    token would start a new track."""
     tracker = load_tracker(weights)  # with the file's own window
     gt = ytvis.load(data / "annotations.json")
     videos = []
@@ -58,9 +60,14 @@ def sweep(weights: Path, data: Path, scores: list[float], matches: list[float], 
                         in enumerate(zip(frames, shapes, images))] for vid, images, shapes, frames in videos}
         for point in itertools.product([delta_score], matches, similarities, overlaps, colours):
             settings = replace(tracker.settings, **dict(zip(SWEPT, point)))
+            if settings.delta_match >= reachable_similarity(settings):
+                continue  # no token could join a trajectory: refused by check_tracker, left out of the table
             results = [entry for vid, *_ in videos
                        for entry in results_entries(associate(tokens[vid], settings), vid)]
             figures[point] = ap_figures(match_tracks(load_inputs(gt, results)))
+    if not figures:
+        raise ValueError("every grid point's delta_match is at least 1 + overlap weight + colour weight, "
+                         "which no token reaches: give smaller --matches")
     return figures
 
 

@@ -306,6 +306,8 @@ CASES = {
                             "tracker.delta_score must be a finite number"),
     "track colour weight negative": (lambda w, d: _track(w, d, "--colour-weight", "-1"),
                                      "tracker.colour_weight must be a finite number, at least 0"),
+    "track colour term off, delta_match kept": (lambda w, d: _track(w, d, "--colour-weight", "0", "--delta-match", "1.5"),
+                                                "tracker.delta_match 1.5 can never be met"),
     "track old score threshold": (lambda w, d: _track(w, d, "--score-threshold", "0.5"),
                                   "--score-threshold is now --delta-score (stow eval keeps its own --score-threshold)"),
     "track old match threshold": (lambda w, d: _track(w, d, "--match-threshold", "0.3"),

@@ -13,12 +13,14 @@ import cv2
 import numpy as np
 import pytest
 
+from stow.benchmark.run import describe_data
 from stow.data import ytvis
 from stow.sim.camera_effects import CameraResponse
 from stow.sim.depth_sensor import DepthSensor, stereo_shadow
-from stow.sim.generate import GenerateConfig, generate
-from stow.sim.lighting import emitters, kelvin_to_rgb, sample_lights
+from stow.sim.generate import GenerateConfig, _build_scene, generate
+from stow.sim.lighting import BRIGHTNESS_CHANGE, KELVIN_CHANGE, emitters, kelvin_to_rgb, relight, sample_lights
 from stow.sim.materials import PHOTOS, photo
+from stow.sim.world import set_lights
 
 from conftest import TINY
 
@@ -66,7 +68,7 @@ def test_resuming_with_another_look_is_refused_and_datasets_from_before_looks_ar
     with pytest.raises(ValueError, match="other arguments"):
         generate(GenerateConfig(scene="shelf", split="train", sequences=1, frames=2, **TINY), tmp_path, progress=False)
     manifest = json.loads((tmp_path / "dataset.json").read_text())
-    del manifest["config"]["look"]  # as written before looks existed
+    del manifest["config"]["look"], manifest["config"]["light_change"]  # as written before either existed
     (tmp_path / "dataset.json").write_text(json.dumps(manifest))
     generate(cfg, tmp_path, progress=False)
     with pytest.raises(ValueError, match="other arguments"):
@@ -150,6 +152,54 @@ def test_light_colours_follow_their_temperature():
         lights, ambient = sample_lights(scene, (0.36, 0.26, 0.22), rng)
         assert 1 <= len(lights) <= 4 and lights[0]["shadow"]
         assert len([e for li in lights for e in emitters(li)]) <= 7  # OpenGL's 8 lights, less the headlight
+
+
+def test_a_changing_light_changes_the_frames_after_the_first_and_nothing_else(tmp_path):
+    frames = {}
+    for change in (0.0, 1.0):
+        out = tmp_path / str(change)
+        generate(GenerateConfig(scene="tabletop", split="test", sequences=1, frames=3, seed=4, light_change=change,
+                                **TINY), out, progress=False)
+        frames[change] = out
+    (steady, steady_masks), (changing, changing_masks) = (_first_video(frames[c]) for c in (0.0, 1.0))
+    assert steady_masks == changing_masks
+    assert steady["frames"] == changing["frames"] and steady["objects"] == changing["objects"]
+    assert changing["relit_frames"] == [1, 2] and "relit_frames" not in steady
+    same = [(frames[0.0] / a).read_bytes() == (frames[1.0] / b).read_bytes()
+            for a, b in zip(steady["file_names"], changing["file_names"])]
+    assert same == [True, False, False]  # the camera's own per-frame draws are those of the steady light
+    remake = {c: describe_data(frames[c])["command"] for c in (0.0, 1.0)}  # as a benchmark report prints it
+    assert "--light-change 1.0 " in remake[1.0] and "--light-change" not in remake[0.0]
+    for bad, match in ((dict(light_change=1.5), "probability"), (dict(light_change=0.5, look="plain"), "realistic")):
+        with pytest.raises(ValueError, match=match):
+            GenerateConfig(**bad)
+
+
+def test_a_changed_light_stays_near_the_one_drawn_for_the_sequence():
+    rng = np.random.default_rng(8)
+    lights, ambient = sample_lights("tabletop", None, rng)
+    for _ in range(20):  # each change is drawn around the sequence's own light, so changes never drift
+        changed, changed_ambient = relight(lights, ambient, rng)
+        for before, after in zip(lights, changed):
+            assert abs(after["kelvin"] - before["kelvin"]) <= KELVIN_CHANGE
+            assert 1 / BRIGHTNESS_CHANGE <= after["diffuse"].max() / before["diffuse"].max() <= BRIGHTNESS_CHANGE
+            assert np.array_equal(after["pos"], before["pos"]) and after["emitters"] == before["emitters"]
+        assert np.all(changed_ambient > 0)
+
+
+def test_setting_a_world_s_own_lights_gives_back_the_compiled_ones():
+    """set_lights writes each fitting's emitters into the model lights compiled for them, in order:
+    seed 6's first sequence has four fittings of different colours (six emitters)."""
+    scene = _build_scene(GenerateConfig(scene="tabletop", split="test", sequences=1, frames=2, seed=6, **TINY), 0, 0)
+    model, appearance = scene.physics.model, scene.appearance
+    assert len(appearance.lights) == 4
+    compiled = [a.copy() for a in (model.light_diffuse, model.light_specular, model.vis.headlight.ambient)]
+    model.light_diffuse[:], model.light_specular[:], model.vis.headlight.ambient[:] = 0, 0, 0
+    set_lights(model, appearance.lights, appearance.ambient)
+    for written, expected in zip((model.light_diffuse, model.light_specular, model.vis.headlight.ambient), compiled):
+        assert np.allclose(written, expected, atol=1e-4)
+    with pytest.raises(ValueError, match="the world has 6 lights"):
+        set_lights(model, appearance.lights[:3], appearance.ambient)
 
 
 def test_photos_ship_with_the_package_and_object_photos_are_split():

@@ -53,10 +53,11 @@ def test_thresholds_and_similarity_travel_in_the_weights(tmp_path):
 def test_tune_tracker_scores_every_setting_and_writes_the_chosen_one(tmp_path, tabletop_dir):
     script = benchmark_script("tune_tracker")
     weights = tiny_weights(tmp_path / "w.safetensors")
-    figures = script.sweep(weights, tabletop_dir, scores=[0.0, 0.5], matches=[0.2, 0.9], similarities=["max", "mean"],
+    figures = script.sweep(weights, tabletop_dir, scores=[0.0, 0.5], matches=[0.2, 0.9, 1.2], similarities=["max", "mean"],
                            overlaps=[0.0, 0.5], colours=[0.0, 1.0])
-    assert set(figures) == {(s, m, rule, w, c) for s in (0.0, 0.5) for m in (0.2, 0.9) for rule in ("max", "mean")
-                            for w in (0.0, 0.5) for c in (0.0, 1.0)}
+    # all but delta_match 1.2 without either term, which no token reaches (its similarity is at most 1)
+    assert set(figures) == {(s, m, rule, w, c) for s in (0.0, 0.5) for m in (0.2, 0.9, 1.2) for rule in ("max", "mean")
+                            for w in (0.0, 0.5) for c in (0.0, 1.0) if m < 1 + w + c}
     assert all(0 <= f["AP50"] <= 1 for f in figures.values())
     out = tmp_path / "tuned.safetensors"
     script.write_settings(weights, out, (0.5, 0.9, "mean", 0.5, 1.0), chosen_on="val-set")
@@ -72,6 +73,7 @@ def test_tune_tracker_scores_every_setting_and_writes_the_chosen_one(tmp_path, t
                                         ({"overlap_weight": float("nan")}, "tracker.overlap_weight must be a finite"),
                                         ({"colour_weight": float("inf")}, "tracker.colour_weight must be a finite"),
                                         ({"delta_score": float("nan")}, "tracker.delta_score must be a finite number"),
+                                        ({"delta_match": 1.0}, "tracker.delta_match 1 can never be met"),
                                         ({"window": 2.5}, "tracker.window must be a whole number")])
 def test_trackers_built_in_code_check_their_settings_as_a_file_s_are(bad, error):
     """The one check (stow.config.check_tracker) of the config loader and the weights reader runs in

@@ -51,6 +51,9 @@ def _add_generate(sub) -> None:
     p.add_argument("--look", choices=["realistic", "plain"], default="realistic",
                    help="realistic (default): photo and muted materials, room lights, camera effects and stereo "
                         "depth like a RealSense; plain: the flat look of datasets made before looks existed")
+    p.add_argument("--light-change", type=float, default=0.0, metavar="P",
+                   help="probability that the room's light changes before each frame after the first (realistic "
+                        "look): each fitting up to 2x brighter or dimmer and 800 K warmer or cooler; default 0")
     for name, help_text in [("move", "each object moved"), ("flip", "each object flipped"),
                             ("insert", "shelf: a new object stowed"), ("remove", "an object picked out"),
                             ("occlude", "the occluder in view")]:
@@ -76,7 +79,7 @@ def _generate_config(args):
         scene=args.scene, split=args.split, sequences=args.sequences, frames=frames,
         width=args.size[0], height=args.size[1], seed=args.seed,
         sources=tuple(s.strip() for s in args.assets.split(",") if s.strip()),
-        rates=rates, depth_noise=not args.no_depth_noise, look=args.look,
+        rates=rates, depth_noise=not args.no_depth_noise, look=args.look, light_change=args.light_change,
     )
 
 
@@ -375,7 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
     track.add_argument("--overlap-weight", type=float,
                        help="W x the IoU of a token's footprint with its trajectory's latest is added to their "
                             "similarity, so objects that stay put keep their ids; 0 for a camera that moves between "
-                            "frames (default: the weights' tracker settings, 0 if none)")
+                            "frames, with a --delta-match lower by the weight it had (default: the weights' tracker "
+                            "settings, 0 if none)")
     track.add_argument("--colour-weight", type=float,
                        help="W x the similarity of a token's colour histogram with its trajectory's is added to "
                             "their similarity; set --delta-match with it (the shipped files' exceed 1, tuned for "

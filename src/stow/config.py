@@ -229,6 +229,12 @@ def tracker_config(values, where: str) -> TrackerConfig:
     return tracker
 
 
+def reachable_similarity(tracker: TrackerConfig) -> float:
+    """The largest summed similarity a token can have with a trajectory: a cosine, an IoU and a
+    Bhattacharyya coefficient are each at most 1."""
+    return 1.0 + tracker.overlap_weight + tracker.colour_weight
+
+
 def check_tracker(tracker: TrackerConfig, where: str = "tracker settings") -> None:
     """Refuse settings no tracker can run with, before any frame is read: the config loader, the weights
     reader and every tracker call it, so a TrackerConfig built in code is checked as a file's is."""
@@ -241,6 +247,11 @@ def check_tracker(tracker: TrackerConfig, where: str = "tracker settings") -> No
         if not 0.0 <= getattr(tracker, name) < math.inf:  # NaN fails too
             raise ValueError(f"{where}: tracker.{name} must be a finite number, at least 0, "
                              f"not {getattr(tracker, name)}")
+    if tracker.delta_match >= reachable_similarity(tracker):
+        raise ValueError(f"{where}: tracker.delta_match {tracker.delta_match:g} can never be met: a token's similarity "
+                         f"to a trajectory is at most 1 + overlap_weight + colour_weight = "
+                         f"{reachable_similarity(tracker):g}, so every token would start a new track; lower "
+                         "delta_match with those weights (a file's settings were tuned together)")
     if not 0.0 <= tracker.mask_threshold < 1.0:  # NaN fails too
         raise ValueError(f"{where}: tracker.mask_threshold must be a probability from 0 up to 1, "
                          f"not {tracker.mask_threshold}")

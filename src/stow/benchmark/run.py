@@ -67,7 +67,9 @@ def describe_data(root: Path) -> dict:
         c = json.loads(record.read_text())["config"]
         info["command"] = (f"stow generate --scene {c['scene']} --split {c['split']} --sequences {c['sequences']} "
                            f"--frames {c['frames']} --size {c['width']}x{c['height']} --seed {c['seed']} "
-                           f"--look {c.get('look', 'plain')} --out {root}")  # records from before looks are plain
+                           f"--look {c.get('look', 'plain')}"  # records from before looks are plain
+                           + (f" --light-change {c['light_change']}" if c.get("light_change") else "")
+                           + f" --out {root}")
     return info
 
 

@@ -20,7 +20,7 @@ FILES = {  # (scene, depth) -> file name in FOLDER
 # The lowest video AP50 each shipped file may score in tests/test_pretrained.py (two fresh
 # 6-frame sequences of its scene), set well under its measured figure; a new file needs a line.
 MIN_VIDEO_AP50 = {  # measured on the 200 realistic test sequences of docs/results.md (15 frames tabletop, 5 shelf)
-    "tabletop-rgb.safetensors": 0.25,  # measured 0.860
+    "tabletop-rgb.safetensors": 0.25,  # measured 0.850
     "tabletop-rgbd.safetensors": 0.25,  # measured 0.830
     "shelf-rgb.safetensors": 0.3,  # measured 0.892
     "shelf-rgbd.safetensors": 0.3,  # measured 0.892

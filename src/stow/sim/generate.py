@@ -36,18 +36,19 @@ from stow.folder_lock import folder_lock
 from stow.sim import cpu_kernels
 from stow.sim.assets import SPLITS, object_pool
 from stow.sim.depth_sensor import plain_depth_noise
+from stow.sim.lighting import relight
 from stow.sim.look import LOOKS, Appearance, sample_appearance
 from stow.sim.physics import Physics
 from stow.sim.protocols import EventRates, SettleError, ShelfBin, Tabletop
 from stow.sim.render import Camera
-from stow.sim.world import Room, camera_frame, compile_world, sample_room
+from stow.sim.world import Room, camera_frame, compile_world, sample_room, set_lights
 
 SCENES = ("tabletop", "shelf")
 FORMAT = "stow-ytvis/1"
 SHELF_KIND_WEIGHT = {"box": 3.0, "bottle": 1.0, "can": 0.7, "pouch": 0.5, "tube": 0.5}  # warehouse bins hold mostly boxes
 OCCLUDED_BELOW = 0.5  # an object with less than half of its silhouette visible is "occluded"
 ATTEMPTS = 3  # draws of a sequence whose scene cannot be settled, before giving up
-SCENE_STREAM, DEPTH_NOISE_STREAM, LOOK_STREAM = 0, 1, 2
+SCENE_STREAM, DEPTH_NOISE_STREAM, LOOK_STREAM, LIGHT_STREAM = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -64,12 +65,17 @@ class GenerateConfig:
     min_mask_pixels: int = 10  # smaller visible slivers are annotated as hidden (null)
     depth_noise: bool = True
     look: str = "realistic"
+    light_change: float = 0.0  # probability that the room's light changes before each frame after the first
 
     def __post_init__(self):
         if self.scene not in SCENES:
             raise ValueError(f"--scene must be one of {SCENES}, not {self.scene!r}")
         if self.look not in LOOKS:
             raise ValueError(f"--look must be one of {LOOKS}, not {self.look!r}")
+        if not 0.0 <= self.light_change <= 1.0:
+            raise ValueError(f"--light-change is a probability, between 0 and 1, not {self.light_change}")
+        if self.light_change and self.look != "realistic":
+            raise ValueError("--light-change needs the realistic look: the plain look's lights are fixed")
         if self.split not in SPLITS:
             raise ValueError(f"--split must be one of {SPLITS}, not {self.split!r}")
         if self.sequences < 1 or self.frames < 1:
@@ -87,19 +93,20 @@ class GenerateConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> GenerateConfig:
-        d = _with_look(d)
+        d = _with_defaults(d)
         d["rates"] = EventRates(**d["rates"])
         d["sources"] = tuple(d["sources"])
         return cls(**d)
 
 
-def _with_look(config: dict) -> dict:
-    """A recorded config; those recorded before there were looks were made with the plain one."""
-    return {**config, "look": config.get("look", "plain")}
+def _with_defaults(config: dict) -> dict:
+    """A recorded config with the arguments added since it was made filled in as they were then:
+    the plain look (before there were looks) and a steady light."""
+    return {**config, "look": config.get("look", "plain"), "light_change": config.get("light_change", 0.0)}
 
 
 def sequence_rng(cfg: GenerateConfig, index: int, stream: int = SCENE_STREAM, attempt: int = 0) -> np.random.Generator:
-    """Random stream `stream` (scene, plain depth noise or look) of sequence `index`. Retries
+    """Random stream `stream` (scene, plain depth noise, look or light change) of sequence `index`. Retries
     (attempt > 0) get fresh streams; attempt 0 keeps the original seeds, so existing datasets stay
     byte-identical."""
     key = [cfg.seed, SCENES.index(cfg.scene), SPLITS.index(cfg.split), index, stream, attempt]
@@ -164,6 +171,7 @@ class Scene:
     protocol: Tabletop | ShelfBin  # the events between frames
     noise_rng: np.random.Generator
     look_rng: np.random.Generator
+    light_rng: np.random.Generator  # drawn only when the light changes between frames
 
 
 @dataclass
@@ -173,6 +181,7 @@ class Recording:
     order: dict[int, int] = field(default_factory=dict)  # object index -> placement order (1 = placed first)
     masks: dict[int, list] = field(default_factory=dict)  # object index -> one RLE or None per frame so far
     frames: list[dict] = field(default_factory=list)  # per frame: its events and every seen object's pose
+    relit: list[int] = field(default_factory=list)  # the frames before which the light changed
     intrinsics: np.ndarray | None = None
 
 
@@ -198,6 +207,7 @@ def _build_scene(cfg: GenerateConfig, index: int, attempt: int) -> Scene:
     rng = sequence_rng(cfg, index, attempt=attempt)
     noise_rng = sequence_rng(cfg, index, stream=DEPTH_NOISE_STREAM, attempt=attempt)
     look_rng = sequence_rng(cfg, index, stream=LOOK_STREAM, attempt=attempt)
+    light_rng = sequence_rng(cfg, index, stream=LIGHT_STREAM, attempt=attempt)
     room = sample_room(cfg.scene, rng)
     appearance = sample_appearance(cfg.scene, room.bin_size, cfg.width, look_rng) if cfg.look == "realistic" else None
     pool, wanted = _objects(cfg)
@@ -209,7 +219,7 @@ def _build_scene(cfg: GenerateConfig, index: int, attempt: int) -> Scene:
         protocol = Tabletop(physics, room, [a.kind for a in chosen], rng, cfg.rates)
     else:
         protocol = ShelfBin(physics, room, rng, cfg.rates)
-    return Scene(room, appearance, chosen, physics, protocol, noise_rng, look_rng)
+    return Scene(room, appearance, chosen, physics, protocol, noise_rng, look_rng, light_rng)
 
 
 def _sensed_frame(cfg: GenerateConfig, scene: Scene, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
@@ -240,6 +250,10 @@ def _record_frames(cfg: GenerateConfig, scene: Scene, video_id: int, folder: Pat
         for t, events in enumerate(scene.protocol.frames(cfg.frames)):
             for i in events.added:
                 order[i] = len(order) + 1
+            if t > 0 and cfg.light_change and scene.light_rng.random() < cfg.light_change:
+                lights, ambient = relight(scene.appearance.lights, scene.appearance.ambient, scene.light_rng)
+                set_lights(physics.model, lights, ambient)
+                recording.relit.append(t)
             rgb, depth, ids, visible = _sensed_frame(cfg, scene, camera)
             _write_png(folder / "rgb" / f"{t:05d}.png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
             _write_png(folder / "depth" / f"{t:05d}.png", np.clip(np.round(depth * 1000), 0, 65535).astype(np.uint16))
@@ -313,6 +327,8 @@ def _video_record(cfg: GenerateConfig, index: int, name: str, video_id: int, sce
     }
     if appearance is not None:  # plain videos keep the record they had before there were looks
         video["look"] = appearance.record()
+    if cfg.light_change:  # and steady-light videos the one they had before the light could change
+        video["relit_frames"] = recording.relit
     return video
 
 
@@ -357,7 +373,7 @@ def _manifest(cfg: GenerateConfig, shard: tuple[int, int]) -> dict:
 
 def _recorded_manifest(out: Path) -> dict:
     old = ytvis.load(out / "dataset.json")
-    old["config"] = _with_look(old["config"])
+    old["config"] = _with_defaults(old["config"])
     return old
 
 
@@ -477,7 +493,7 @@ def merge(out: Path, parts: list[Path]) -> Path:
     out = Path(out)
     manifests = [ytvis.load(Path(p) / "dataset.json") for p in parts]
     for part, manifest in zip(parts, manifests):
-        if _with_look(manifest["config"]) != _with_look(manifests[0]["config"]):
+        if _with_defaults(manifest["config"]) != _with_defaults(manifests[0]["config"]):
             raise ValueError(
                 f"{part} was made with different arguments than {parts[0]} (see their dataset.json); "
                 "only shards of one dataset merge"

@@ -17,6 +17,8 @@ SHADOW_MAP_SIZE = 1024  # a quarter of the cost of 2048 in llvmpipe
 SPOT_SHADOW_SCALE, DIRECTIONAL_SHADOW_CLIP = 0.3, 0.5
 KEY_EMITTERS, SECOND_EMITTERS = 3, 2  # emitters of the brightest fitting, and of a second shadowed one
 SECOND_SHADOW_SHARE = 0.2  # how often a second fitting casts shadows too (each emitter costs a render pass)
+BRIGHTNESS_CHANGE = 2.0  # a changed light: each fitting at most this many times brighter or dimmer than drawn,
+KELVIN_CHANGE = 800.0  # its colour temperature this many kelvin warmer or cooler (daylight, a lamp's dimmer)
 LIGHT_COUNT_WEIGHTS = (0.25, 0.35, 0.25, 0.15)  # 1, 2, 3 or 4 fittings: at most 3 + 2 + 1 + 1 = 7 emitters,
 # OpenGL's 8 lights in the classic renderer less the headlight that carries the ambient
 
@@ -114,6 +116,22 @@ def sample_lights(scene: str, bin_size, rng: np.random.Generator) -> tuple[list[
     mean_colour = np.mean([kelvin_to_rgb(li["kelvin"]) for li in lights], axis=0)
     ambient = mean_colour * rng.uniform(0.2, 0.4)
     return lights, ambient
+
+
+def relight(lights: list[dict], ambient: np.ndarray, rng: np.random.Generator) -> tuple[list[dict], np.ndarray]:
+    """The sequence's fittings at a later snapshot: each one's brightness and colour temperature
+    redrawn around what `sample_lights` drew for it (so changes do not drift over a long sequence),
+    where it is and how it casts shadows kept; the room's bounced light follows their mean."""
+    changed = []
+    for light in lights:
+        kelvin = float(np.clip(light["kelvin"] + rng.uniform(-KELVIN_CHANGE, KELVIN_CHANGE), 2500, 7500))
+        scale = BRIGHTNESS_CHANGE ** rng.uniform(-1, 1)
+        colour = kelvin_to_rgb(kelvin)  # brightest channel 1, so a colour's maximum is its share
+        changed.append(dict(light, kelvin=kelvin, diffuse=colour * light["diffuse"].max() * scale,
+                            specular=colour * light["specular"].max() * scale, brightness=scale))
+    before = np.mean([kelvin_to_rgb(li["kelvin"]) for li in lights], axis=0)
+    after = np.mean([kelvin_to_rgb(li["kelvin"]) for li in changed], axis=0)
+    return changed, ambient * after / before * np.mean([li["brightness"] for li in changed])
 
 
 def _perpendiculars(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -111,6 +111,17 @@ def _light_xml(light: dict) -> str:
             f'directional="{str(light["directional"]).lower()}" castshadow="{str(light["shadow"]).lower()}"/>')
 
 
+def set_lights(model, lights: list[dict], ambient: np.ndarray) -> None:
+    """Give a compiled realistic-look world's emitters the colours of `lights` (the fittings it was
+    compiled with, changed by lighting.relight) and its headlight the bounced light `ambient`."""
+    parts = [e for light in lights for e in emitters(light)]
+    if len(parts) != model.nlight:
+        raise ValueError(f"{len(lights)} fittings make {len(parts)} emitters; the world has {model.nlight} lights")
+    for k, part in enumerate(parts):
+        model.light_diffuse[k], model.light_specular[k] = part["diffuse"], part["specular"]
+    model.vis.headlight.ambient[:] = ambient
+
+
 def _emitter_xml(light: dict) -> str:
     """One emitter of a realistic fitting."""
     spot = "" if light["directional"] else f' cutoff="{light["cutoff"]:.2f}" exponent="{light["exponent"]:.2f}"'
