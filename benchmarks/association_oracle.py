@@ -24,7 +24,7 @@ from stow.eval.vis_ap import ap_figures, match_tracks
 from stow.methods import load_tracker
 from stow.track.associator import Associator, Token, Trajectory
 from stow.track.run import read_video, results_entries
-from stow.track.tracker import associate, associated_tracks, frame_tokens
+from stow.track.tracker import associate, associated_tracks, settings_tokens
 from stow.track.tracks import Track
 
 MIN_IOU = 0.5
@@ -67,9 +67,7 @@ def main() -> None:
     own, oracle = [], []
     for video in tqdm(gt["videos"], desc="tracking", unit="video"):
         images, depths = read_video(args.data, video, tracker.model.cfg.in_channels)
-        tokens = [frame_tokens(final, t, images[k].shape[:2], settings.delta_score, k, settings.mask_threshold,
-                               footprints=settings.overlap_weight > 0,
-                               image=images[k] if settings.colour_weight > 0 else None)
+        tokens = [settings_tokens(final, t, images[k], k, settings)
                   for k, (final, t) in enumerate(tracker.decoded_frames(images, depths))]
         own += results_entries(associate(tokens, settings), video["id"])
         oracle += results_entries(oracle_tracks(tokens, truth_masks(gt, video["id"])), video["id"])

@@ -247,11 +247,12 @@ def check_tracker(tracker: TrackerConfig, where: str = "tracker settings") -> No
         if not 0.0 <= getattr(tracker, name) < math.inf:  # NaN fails too
             raise ValueError(f"{where}: tracker.{name} must be a finite number, at least 0, "
                              f"not {getattr(tracker, name)}")
-    if tracker.delta_match >= reachable_similarity(tracker):
+    reachable = reachable_similarity(tracker)
+    if tracker.delta_match >= reachable:
         raise ValueError(f"{where}: tracker.delta_match {tracker.delta_match:g} can never be met: a token's similarity "
-                         f"to a trajectory is at most 1 + overlap_weight + colour_weight = "
-                         f"{reachable_similarity(tracker):g}, so every token would start a new track; lower "
-                         "delta_match with those weights (a file's settings were tuned together)")
+                         f"to a trajectory is at most 1 + overlap_weight + colour_weight = {reachable:g}, so every "
+                         "token would start a new track; lower delta_match with those weights (a file's settings "
+                         "were tuned together)")
     if not 0.0 <= tracker.mask_threshold < 1.0:  # NaN fails too
         raise ValueError(f"{where}: tracker.mask_threshold must be a probability from 0 up to 1, "
                          f"not {tracker.mask_threshold}")

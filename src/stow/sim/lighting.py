@@ -122,16 +122,17 @@ def relight(lights: list[dict], ambient: np.ndarray, rng: np.random.Generator) -
     """The sequence's fittings at a later snapshot: each one's brightness and colour temperature
     redrawn around what `sample_lights` drew for it (so changes do not drift over a long sequence),
     where it is and how it casts shadows kept; the room's bounced light follows their mean."""
-    changed = []
+    changed, scales = [], []
     for light in lights:
         kelvin = float(np.clip(light["kelvin"] + rng.uniform(-KELVIN_CHANGE, KELVIN_CHANGE), 2500, 7500))
         scale = BRIGHTNESS_CHANGE ** rng.uniform(-1, 1)
         colour = kelvin_to_rgb(kelvin)  # brightest channel 1, so a colour's maximum is its share
         changed.append(dict(light, kelvin=kelvin, diffuse=colour * light["diffuse"].max() * scale,
-                            specular=colour * light["specular"].max() * scale, brightness=scale))
+                            specular=colour * light["specular"].max() * scale))
+        scales.append(scale)
     before = np.mean([kelvin_to_rgb(li["kelvin"]) for li in lights], axis=0)
     after = np.mean([kelvin_to_rgb(li["kelvin"]) for li in changed], axis=0)
-    return changed, ambient * after / before * np.mean([li["brightness"] for li in changed])
+    return changed, ambient * after / before * np.mean(scales)
 
 
 def _perpendiculars(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -115,6 +115,14 @@ def frame_tokens(layer: dict, t: int, frame_shape: tuple[int, int], delta_score:
             for k, q in enumerate(keep.tolist()) if own_area[k] and exclusive_area[k] >= 0.5 * own_area[k]]
 
 
+def settings_tokens(layer: dict, t: int, image: np.ndarray, frame: int, settings: TrackerConfig) -> list[Token]:
+    """frame_tokens of frame t of a decoded clip (frame `frame` of the sequence, RGB `image`) with
+    `settings`' thresholds, carrying what its association terms read: footprints for the overlap
+    term, colour histograms for the colour term."""
+    return frame_tokens(layer, t, image.shape[:2], settings.delta_score, frame, settings.mask_threshold,
+                        footprints=settings.overlap_weight > 0, image=image if settings.colour_weight > 0 else None)
+
+
 def first_argmax(values: torch.Tensor) -> torch.Tensor:
     """values.argmax(0) (the first index of the largest, as argmax breaks ties) by a running
     maximum over the few rows, several times faster than argmax's reduction over a leading dimension."""
@@ -155,9 +163,7 @@ class STOWTracker:
         if not images:
             raise ValueError("track() needs at least one frame")
         settings = self.settings
-        return associate([frame_tokens(final, index, images[t].shape[:2], settings.delta_score, t,
-                                       settings.mask_threshold, footprints=settings.overlap_weight > 0,
-                                       image=images[t] if settings.colour_weight > 0 else None)
+        return associate([settings_tokens(final, index, images[t], t, settings)
                           for t, (final, index) in enumerate(self.decoded_frames(images, depths))], settings)
 
     @torch.no_grad()
@@ -219,10 +225,7 @@ class TrackingSession:
         frame = sequence_input(self.model, [image], self.input_size, None if depth is None else [depth])
         self.features.append(self.model.encode(frame))
         final = self.model.decode(list(self.features), final_only=True)["layers"][-1]
-        tokens = frame_tokens(final, len(self.features) - 1, image.shape[:2], self.settings.delta_score,
-                              self.frames_seen, self.settings.mask_threshold,
-                              footprints=self.settings.overlap_weight > 0,
-                              image=image if self.settings.colour_weight > 0 else None)
+        tokens = settings_tokens(final, len(self.features) - 1, image, self.frames_seen, self.settings)
         self.frames_seen += 1
         ids = self.associator.step(tokens)
         seen = [SeenObject(id=i, score=tok.score, mask=tok.payload) for i, tok in zip(ids, tokens)]
