@@ -368,6 +368,8 @@ CASES = {
     "train config missing": (lambda w, d: ["train", "--config", str(d / "none.yaml")], "config file"),
     "train data missing": (lambda w, d: ["train", "--data", str(d / "none"), "--out", str(d / "run"), "--quiet",
                                          *TINY_NETWORK], "annotations.json not found"),
+    "train data folder with a comma": (lambda w, d: ["train", "--data", str(d / "a,b"), "--out", str(d / "run"), "--quiet",
+                                                     *TINY_NETWORK], "holds a comma"),
     "train weights checkpoint cut short": (lambda w, d: _damaged_checkpoint(w, d, ".safetensors"), "cannot be read"),
     "train state checkpoint cut short": (lambda w, d: _damaged_checkpoint(w, d, ".state.pt"), "cannot be read"),
 }

@@ -62,6 +62,33 @@ def test_a_run_can_use_the_first_sequences_only_and_keep_weights_along_the_way(t
     assert load_network(tmp_path / "weights" / "0000002.safetensors").cfg.hidden_dim == 32
 
 
+def test_a_run_trains_on_the_videos_of_several_folders(tabletop_dir, plain_tabletop_dir, tmp_path):
+    from stow.train.loop import training_data
+
+    both = load_config(None, TINY_MODEL + [f"train.data={tabletop_dir},{plain_tabletop_dir}"]).train
+    data = training_data(both, depth=False, seed=0)
+    assert data.cumulative_sizes == [2, 4] and [d.root for d in data.datasets] == [tabletop_dir, plain_tabletop_dir]
+    assert [d.seed for d in data.datasets] == [0, 1]  # each folder draws its own augmentation
+    spaced = training_data(replace(both, data=f" {tabletop_dir} , ,{plain_tabletop_dir}"), depth=False, seed=0)
+    assert [d.root for d in spaced.datasets] == [tabletop_dir, plain_tabletop_dir]
+    for folders, message in [(f"{tabletop_dir},{tabletop_dir}", "names a folder twice"), (" , ", "names no dataset folder"),
+                             (None, "names no dataset folder")]:
+        with pytest.raises(ValueError, match=message):
+            training_data(replace(both, data=folders), depth=False, seed=0)
+    with pytest.raises(ValueError, match="train.sequences keeps the first N videos of one folder"):
+        training_data(replace(both, sequences=1), depth=False, seed=0)
+    with pytest.raises(FileNotFoundError, match="none"):
+        training_data(replace(both, data=f"{tabletop_dir},{tmp_path / 'none'}"), depth=False, seed=0)
+    with pytest.raises(ValueError, match="needs text.*comma-separated"):
+        load_config(None, TINY_MODEL + [f"train.data=[{tabletop_dir},{plain_tabletop_dir}]"])
+
+    run = tmp_path / "run"
+    subprocess.run([sys.executable, "-m", "stow.cli", "train", "--quiet", "--data", str(tabletop_dir), "--data", str(plain_tabletop_dir),
+                    "--out", str(run), *TINY_MODEL, "train.iterations=2"], check=True, capture_output=True)
+    assert len(_rows(run / "log.csv")) == 2
+    assert load_config(run / "config.yaml", []).train.data == f"{tabletop_dir},{plain_tabletop_dir}"
+
+
 def test_cpu_bfloat16_trains_close_to_float32_but_not_bit_for_bit(plain_tabletop_dir, tmp_path, monkeypatch):
     import stow.train.loop as loop
 

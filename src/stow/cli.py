@@ -177,7 +177,9 @@ def cmd_train(args) -> int:
 
     cfg = load_config(args.config, args.overrides)
     if args.data:  # paths are taken as given, not parsed as YAML
-        cfg.train.data = args.data
+        if any("," in folder for folder in args.data):
+            raise ValueError(f"a --data folder's path holds a comma, which separates folders in train.data: {args.data}")
+        cfg.train.data = ",".join(args.data)
     if args.out:
         cfg.train.out = args.out
     weights = train(cfg, resume=args.resume, progress=not args.quiet)
@@ -341,7 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = sub.add_parser("train", help="train the STOW network (single process, or under torchrun for DDP)")
     train.add_argument("--config", type=Path, help="YAML config (see configs/); defaults otherwise")
-    train.add_argument("--data", help="training dataset folder (sets train.data)")
+    train.add_argument("--data", action="append", help="training dataset folder; repeat it to train on the videos of "
+                       "several (sets train.data, comma-separated)")
     train.add_argument("--out", help="run folder (sets train.out)")
     train.add_argument("--resume", action="store_true", help="continue the run's last checkpoint")
     train.add_argument("--quiet", action="store_true")

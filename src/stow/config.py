@@ -70,7 +70,7 @@ class LossConfig:
 
 @dataclass
 class TrainConfig:
-    data: str = "data/tabletop-train"
+    data: str = "data/tabletop-train"  # a dataset folder, or several comma-separated
     sequences: int = 0  # train on the first N videos of `data` only (0 = all): data-size studies on one dataset
     val_data: str | None = None
     out: str = "runs/stow"
@@ -154,6 +154,9 @@ def _coerce(section, section_name: str, name: str, value):
         if current and type(current[0]) in (int, float):  # YAML reads 1e4 as text here too
             items = [_coerce_number(section_name, name, type(current[0]), item) for item in items]
         return tuple(items)
+    if isinstance(current, str) and isinstance(value, (list, dict)):
+        raise ValueError(f"config key {section_name}.{name} needs text, not {value!r}"
+                         + (" (several folders: comma-separated)" if name == "data" else ""))
     if isinstance(current, str) or (current is None and isinstance(value, (int, float)) and not isinstance(value, bool)):
         return str(value)  # paths and names: `out=2024` is a folder, not a number
     if isinstance(current, bool) and not isinstance(value, bool):

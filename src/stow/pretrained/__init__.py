@@ -21,7 +21,7 @@ FILES = {  # (scene, depth) -> file name in FOLDER
 # 6-frame sequences of its scene), set well under its measured figure; a new file needs a line.
 MIN_VIDEO_AP50 = {  # measured on the 200 realistic test sequences of docs/results.md (15 frames tabletop, 5 shelf)
     "tabletop-rgb.safetensors": 0.25,  # measured 0.850
-    "tabletop-rgbd.safetensors": 0.25,  # measured 0.830
+    "tabletop-rgbd.safetensors": 0.25,  # measured 0.873
     "shelf-rgb.safetensors": 0.3,  # measured 0.892
     "shelf-rgbd.safetensors": 0.3,  # measured 0.892
 }

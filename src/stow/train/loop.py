@@ -24,7 +24,7 @@ from safetensors.torch import load_file
 from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
-from stow.config import Config, ModelConfig, stride4_channels
+from stow.config import Config, ModelConfig, TrainConfig, stride4_channels
 from stow.data import ytvis
 from stow.data.dataset import SequenceDataset, collate
 from stow.fileio import atomic_write, atomic_write_text
@@ -140,6 +140,23 @@ def _distributed() -> tuple[int, int, torch.device]:
 def cpu_has_bfloat16() -> bool:
     """Whether this CPU computes bfloat16 natively (AMX or AVX-512 BF16); elsewhere it is emulated, and slower."""
     return any(getattr(torch.cpu, probe, lambda: False)() for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
+
+
+def training_data(train: TrainConfig, depth: bool, seed: int) -> torch.utils.data.Dataset:
+    """The videos of every folder in train.data (comma-separated) as one dataset, each video drawn
+    as often as any other: e.g. a steady-light and a changing-light set, mixed."""
+    folders = [folder.strip() for folder in (train.data or "").split(",") if folder.strip()]
+    if not folders:
+        raise ValueError(f"train.data names no dataset folder: {train.data!r}")
+    if len(set(folders)) < len(folders):
+        raise ValueError(f"train.data names a folder twice: {train.data!r}")
+    if len(folders) > 1 and train.sequences:
+        raise ValueError(f"train.sequences keeps the first N videos of one folder, and train.data names {len(folders)}; "
+                         "give one folder, or train.sequences=0")
+    sets = [SequenceDataset(folder, train.frames, train.size, augment=True, colour_jitter=train.colour_jitter,
+                            rotation_degrees=train.rotation_degrees, depth=depth, seed=seed + k, max_videos=train.sequences)
+            for k, folder in enumerate(folders)]
+    return sets[0] if len(sets) == 1 else torch.utils.data.ConcatDataset(sets)
 
 
 def _to(targets: list, device: torch.device) -> list:
@@ -280,9 +297,7 @@ def run_training(cfg: Config, architecture, resume: bool = False, progress: bool
         raise ValueError(f"{run} already holds a checkpoint; pass --resume to continue it, or choose another --out")
     resumed_at = saved if resume and saved is not None else 0  # the checkpoint's iteration, restored below
     # the data is read first, so that a wrong path leaves no run folder behind
-    data = SequenceDataset(cfg.train.data, cfg.train.frames, cfg.train.size, augment=True,
-                           colour_jitter=cfg.train.colour_jitter, rotation_degrees=cfg.train.rotation_degrees,
-                           depth=cfg.model.in_channels == 4, seed=cfg.train.seed + resumed_at, max_videos=cfg.train.sequences)
+    data = training_data(cfg.train, depth=cfg.model.in_channels == 4, seed=cfg.train.seed + resumed_at)
     val = (SequenceDataset(cfg.train.val_data, cfg.train.frames, cfg.train.size, depth=cfg.model.in_channels == 4,
                            seed=cfg.train.seed) if cfg.train.val_data and rank == 0 else None)
     if rank == 0:
